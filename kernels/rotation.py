@@ -1,0 +1,177 @@
+"""The note's three ways to rotate a vector by a quaternion, and their gradients.
+
+Every form treats a nonzero q as the rotation of q/|q| (the "normalising" forms); the ``_unit``
+forms are the note's shortcuts that hold only for |q| = 1 (q^-1 = q*, the 1 - 2y^2 - 2z^2
+matrix). On a nonzero q all three normalising forms compute the same function; on the zero
+quaternion they give NaN.
+
+The frame rotation q^-1 v q of the note is never written separately: it equals the active
+rotation by q* (because (q*)^-1 = q/|q|^2, q* v (q*)^-1 = q^-1 v q), so the kernels apply these
+forms to ``conjugate(q)``.
+
+Gradients (hand-written, used by the backward kernels; derivations in the docstrings):
+with v' = f(q, v) and g = dL/dv', the point gradient is dL/dv = R^T g, which is the same form
+applied with q* (``apply(conjugate(q), g)``); the quaternion gradients follow.
+"""
+
+from typing import Any
+
+import warp as wp
+
+from .quaternion import (
+    conjugate,
+    hamilton_product,
+    inverse,
+    norm_squared,
+    normalize,
+    pure,
+    vector_part,
+)
+
+
+@wp.func
+def sandwich(q: Any, v: Any, q_right: Any):
+    """The vector part of q (0 + v) q_right: the note's r q r^-1 with the right factor given."""
+    return vector_part(hamilton_product(hamilton_product(q, pure(v)), q_right))
+
+
+@wp.func
+def rotate_sandwich(q: Any, v: Any):
+    """The note's q' = r q r^-1 with the true inverse r^-1 = r*/|r|."""
+    return sandwich(q, v, inverse(q))
+
+
+@wp.func
+def rotate_sandwich_unit(q: Any, v: Any):
+    """r q r* : the sandwich with the unit shortcut r^-1 = r* (wrong unless |q| = 1)."""
+    return sandwich(q, v, conjugate(q))
+
+
+@wp.func
+def rotate_rodrigues_unit(q: Any, v: Any):
+    """The note's vector expansion of r q r* for q0 = 0, with q = (w, u):
+    (w^2 - u.u) v + 2 w (u ^ v) + 2 (u.v) u. Equals r q r* for any q, so |q|^2 R v."""
+    w = q[0]
+    u = vector_part(q)
+    two = type(w)(2.0)
+    return (w * w - wp.dot(u, u)) * v + (two * w) * wp.cross(u, v) + (two * wp.dot(u, v)) * u
+
+
+@wp.func
+def rotate_rodrigues(q: Any, v: Any):
+    """The vector expansion divided by |q|^2: the rotation of q/|q| without trigonometry."""
+    return rotate_rodrigues_unit(q, v) / norm_squared(q)
+
+
+@wp.func
+def quat_to_matrix(q: Any):
+    """The note's first matrix form divided by the squared norm: the rotation matrix of q/|q|."""
+    w = q[0]
+    x = q[1]
+    y = q[2]
+    z = q[3]
+    two = type(w)(2.0)
+    s = type(w)(1.0) / norm_squared(q)
+    return wp.matrix(
+        (w * w + x * x - y * y - z * z) * s, two * (x * y - w * z) * s, two * (x * z + w * y) * s,
+        two * (x * y + w * z) * s, (w * w - x * x + y * y - z * z) * s, two * (y * z - w * x) * s,
+        two * (x * z - w * y) * s, two * (y * z + w * x) * s, (w * w - x * x - y * y + z * z) * s,
+        shape=(3, 3),
+    )  # fmt: skip
+
+
+@wp.func
+def quat_to_matrix_unit(q: Any):
+    """The note's second matrix form, 1 - 2y^2 - 2z^2 on the diagonal (wrong unless |q| = 1)."""
+    w = q[0]
+    x = q[1]
+    y = q[2]
+    z = q[3]
+    one = type(w)(1.0)
+    two = type(w)(2.0)
+    return wp.matrix(
+        one - two * (y * y + z * z), two * (x * y - w * z), two * (x * z + w * y),
+        two * (x * y + w * z), one - two * (x * x + z * z), two * (y * z - w * x),
+        two * (x * z - w * y), two * (y * z + w * x), one - two * (x * x + y * y),
+        shape=(3, 3),
+    )  # fmt: skip
+
+
+@wp.func
+def rotate_matrix(q: Any, v: Any):
+    """R(q) v with the normalising matrix: the note's matrix form."""
+    return quat_to_matrix(q) @ v
+
+
+@wp.func
+def rotate_matrix_unit(q: Any, v: Any):
+    """R(q) v with the unit-only matrix."""
+    return quat_to_matrix_unit(q) @ v
+
+
+@wp.func
+def matrix_vector(m: Any, v: Any):
+    """m v: applying a matrix the caller already built (the matrix form with R precomputed)."""
+    return m @ v
+
+
+@wp.func
+def rotate_axis_angle(axis: Any, angle: Any, v: Any):
+    """The note's closing form, straight from an axis and an angle, with n = axis/|axis|:
+    cos(t) v + sin(t) (n ^ v) + (1 - cos t)(n . v) n.
+    A zero angle gives v whatever the axis (a zero axis included); a zero axis with a nonzero
+    angle gives NaN."""
+    zero = type(angle)(0.0)
+    if angle == zero and norm_squared(axis) == zero:
+        return v  # only here: a nonzero axis keeps the exact derivative n ^ v at angle 0
+    n = normalize(axis)
+    c = wp.cos(angle)
+    s = wp.sin(angle)
+    return c * v + s * wp.cross(n, v) + ((type(angle)(1.0) - c) * wp.dot(n, v)) * n
+
+
+# ---------------------------------------------------------------------------------------------
+# Quaternion (and matrix) gradients of the forms above, for the hand-written backward kernels.
+# Each takes (op, v, g, gv) with g = dL/dv' and gv = dL/dv = R^T g already computed, and returns
+# dL/d(op). Kernels that rotate by conjugate(q) conjugate this result (conjugation is linear).
+# ---------------------------------------------------------------------------------------------
+
+
+@wp.func
+def normalising_rotation_grad(q: Any, v: Any, g: Any, gv: Any):
+    """dL/dq for v' = R(q/|q|) v, any of the three normalising forms.
+
+    From d(q v q^-1) = [dq q^-1, v'] = 2 vec(dq q^-1) ^ v', the gradient is
+    (0, 2 v' ^ g) q / |q|^2, and since v' ^ g = R (v ^ gv) and (0, R c) q = q (0, c),
+    dL/dq = q (0, 2 v ^ gv) / |q|^2. It is orthogonal to q exactly as a formula (the loss
+    does not depend on |q|), so raw 4-vectors train without renormalising."""
+    two = type(q[0])(2.0)
+    return hamilton_product(q, pure(two * wp.cross(v, gv))) / norm_squared(q)
+
+
+@wp.func
+def sandwich_unit_grad(q: Any, v: Any, g: Any, gv: Any):
+    """dL/dq for v' = q v q* (the unit sandwich and the unit vector form):
+    d(q v q*) = dq v q* + q v dq*, whose adjoint is -2 g q v (Hamilton products of the pure
+    quaternions g, v with q)."""
+    minus_two = type(q[0])(-2.0)
+    return minus_two * hamilton_product(hamilton_product(pure(g), q), pure(v))
+
+
+@wp.func
+def matrix_unit_grad(q: Any, v: Any, g: Any, gv: Any):
+    """dL/dq for v' = R_unit(q) v, where R_unit = I + 2w[u]x + 2[u]x^2 exactly as polynomials:
+    v' = v + 2w (u ^ v) + 2 u ^ (u ^ v). Differentiating g . v':
+    dL/dw = 2 g . (u ^ v), dL/du = 2w (v ^ g) + 2 (g (u.v) + v (g.u) - 2 u (g.v))."""
+    w = q[0]
+    u = vector_part(q)
+    two = type(w)(2.0)
+    grad_w = two * wp.dot(g, wp.cross(u, v))
+    grad_u = (two * w) * wp.cross(v, g) + two * (wp.dot(u, v) * g + wp.dot(g, u) * v - two * wp.dot(g, v) * u)
+    return wp.vector(grad_w, grad_u[0], grad_u[1], grad_u[2])
+
+
+@wp.func
+def matrix_vector_grad(m: Any, v: Any, g: Any, gv: Any):
+    """dL/dm for v' = m v: the outer product g v^T."""
+    return wp.outer(g, v)

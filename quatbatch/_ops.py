@@ -1,0 +1,403 @@
+"""torch custom ops over the Warp kernels: forward, backward, fake (meta) implementations.
+
+Two families:
+
+* elementwise ops (algebra, conversions, ``rotate_axis_angle``): one ``@wp.func`` per element,
+  backward through Warp's generated adjoint of the same kernel;
+* the point-rotation op (``rotate``, ``rotate_frame``, ``apply_matrix``): flat-array kernels with a
+  hand-written backward (``kernels/rotate_kernels.py``), because it is the hot path.
+
+Each op is a ``torch.library.custom_op`` with ``register_fake`` (shapes only, built with
+``new_empty`` so the device follows the inputs) and ``register_autograd`` (whose backward is a
+second custom op), so ``torch.compile(fullgraph=True)`` traces them without graph breaks.
+Validation happens before these ops, in the public functions; here inputs are trusted.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+import warp as wp
+
+from quatbatch.kernels import conversion, quaternion, rotation
+from quatbatch.kernels.elementwise import elementwise_kernel
+from quatbatch.kernels.rotate_kernels import FORMS, rotation_backward_kernel, rotation_kernel
+from quatbatch.kernels.types import KIND_SHAPE, KIND_SIZE, MAT33, QUAT, SCALAR, VEC3, warp_type
+
+from . import _runtime as rt
+
+# -------------------------------------------------------------------------------------------
+# Batch layout helpers
+# -------------------------------------------------------------------------------------------
+
+
+def _batch_shape(t: torch.Tensor, kind: str) -> torch.Size:
+    return t.shape[: t.dim() - len(KIND_SHAPE[kind])]
+
+
+def _coalesce(shape: tuple[int, ...], strides: list[tuple[int, ...]]):
+    """Drop size-1 dimensions and merge neighbours that every operand walks as one (stride[d] ==
+    stride[d+1] * shape[d+1]), so most broadcast patterns fit in few dimensions."""
+    dims = [(s, [st[d] for st in strides]) for d, s in enumerate(shape) if s != 1]
+    merged: list[tuple[int, list[int]]] = []
+    for size, st in dims:
+        if merged:
+            psize, pst = merged[-1]
+            if all(p == c * size for p, c in zip(pst, st)):
+                merged[-1] = (psize * size, st)
+                continue
+        merged.append((size, st))
+    return [m[0] for m in merged], [tuple(m[1][i] for m in merged) for i in range(len(strides))]
+
+
+def _broadcast_views(tensors, kinds, batch, ndim=4):
+    """Views of ``tensors`` over the common ``batch`` with at most ``ndim`` batch dimensions
+    (stride 0 where broadcast), or None when the pattern does not coalesce that far."""
+    expanded = [t.expand(tuple(batch) + KIND_SHAPE[k]) for t, k in zip(tensors, kinds)]
+    nb = len(batch)
+    shape, strides = _coalesce(tuple(batch), [e.stride()[:nb] for e in expanded])
+    if len(shape) > ndim:
+        return None
+    pad = ndim - len(shape)
+    shape = [1] * pad + shape
+    views = []
+    for e, k, st in zip(expanded, kinds, strides):
+        st = [0] * pad + list(st)
+        views.append(e.as_strided(tuple(shape) + KIND_SHAPE[k], tuple(st) + e.stride()[nb:]))
+    return views
+
+
+def _unit_inner(t: torch.Tensor, kind: str) -> torch.Tensor:
+    """Warp's vector and matrix elements need their components contiguous; copy if they are not
+    (a transposed (N, 3) tensor, say). Outer strides, slices and expands stay views."""
+    k = len(KIND_SHAPE[kind])
+    if k == 0:
+        return t
+    expected = 1
+    for size, stride in zip(reversed(t.shape[-k:]), reversed(t.stride()[-k:])):
+        if size != 1 and stride != expected:
+            return t.contiguous()
+        expected *= size
+    return t
+
+
+# -------------------------------------------------------------------------------------------
+# Elementwise ops
+# -------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Elementwise:
+    name: str
+    func: object  # @wp.func
+    in_kinds: tuple[str, ...]
+    out_kinds: tuple[str, ...]
+
+
+def _elementwise_layout(ins, in_kinds):
+    """(batch, n, arrays-builder inputs, ndim) for an elementwise launch."""
+    batch = torch.broadcast_shapes(*(_batch_shape(t, k) for t, k in zip(ins, in_kinds)))
+    n = math.prod(batch)
+    ins = [_unit_inner(t, k) for t, k in zip(ins, in_kinds)]
+    same = all(_batch_shape(t, k) == batch and t.is_contiguous() for t, k in zip(ins, in_kinds))
+    if same:
+        return batch, n, [t.reshape((n,) + KIND_SHAPE[k]) for t, k in zip(ins, in_kinds)], 1
+    views = _broadcast_views(ins, in_kinds, batch)
+    if views is None:  # more than four independent broadcast dimensions: copy, then go 1-D
+        views = [t.expand(tuple(batch) + KIND_SHAPE[k]).reshape((n,) + KIND_SHAPE[k]) for t, k in zip(ins, in_kinds)]
+        return batch, n, views, 1
+    return batch, n, views, 4
+
+
+def _out_views(outs, out_kinds, n, ndim, like_view):
+    if ndim == 1:
+        return [o.view((n,) + KIND_SHAPE[k]) for o, k in zip(outs, out_kinds)]
+    shape4 = like_view.shape[:4]
+    return [o.view(tuple(shape4) + KIND_SHAPE[k]) for o, k in zip(outs, out_kinds)]
+
+
+def _launch_elementwise(spec: Elementwise, ins, outs=None, grads=None):
+    """Run ``spec`` forward (``grads`` None: returns the outputs) or backward (returns the input
+    gradients, summed over broadcast dimensions to each input's shape)."""
+    device, dtype = ins[0].device, ins[0].dtype
+    scalar = rt.scalar_type(dtype)
+    batch, n, views, ndim = _elementwise_layout(ins, spec.in_kinds)
+    if outs is None:
+        outs = [ins[0].new_empty(tuple(batch) + KIND_SHAPE[k]) for k in spec.out_kinds]
+    if n == 0:
+        if grads is None:
+            return outs
+        return [torch.zeros_like(t) for t in ins]
+    kernel = elementwise_kernel(spec.func, spec.in_kinds, spec.out_kinds, ndim)
+    in_types = [warp_type(k, scalar) for k in spec.in_kinds]
+    out_types = [warp_type(k, scalar) for k in spec.out_kinds]
+    out_views = _out_views(outs, spec.out_kinds, n, ndim, views[0])
+    args = [rt.typed_array(v, ty) for v, ty in zip(views, in_types)]
+    args += [rt.typed_array(o, ty) for o, ty in zip(out_views, out_types)]
+    start_index = len(args) if ndim == 1 else None
+    if ndim == 1:
+        args.append(0)
+    if grads is None:
+        rt.launch(kernel, n if ndim == 1 else tuple(views[0].shape[:4]), args, device, start_index=start_index)
+        return outs
+
+    # Backward: full-size adjoint buffers per input (zeroed: Warp adjoints accumulate), the
+    # incoming gradients as adjoint outputs, then a reduction over broadcast dimensions.
+    adj_ins = [torch.zeros(tuple(batch) + KIND_SHAPE[k], dtype=dtype, device=device) for k in spec.in_kinds]
+    adj_in_views = _out_views(adj_ins, spec.in_kinds, n, ndim, views[0])
+    grad_views = _out_views([g.contiguous() for g in grads], spec.out_kinds, n, ndim, views[0])
+    adj = [rt.typed_array(a, ty) for a, ty in zip(adj_in_views, in_types)]
+    adj += [rt.typed_array(g, ty) for g, ty in zip(grad_views, out_types)]
+    if ndim == 1:
+        adj.append(None)
+    rt.launch(
+        kernel, n if ndim == 1 else tuple(views[0].shape[:4]), args, device, start_index=start_index, adj_inputs=adj
+    )
+    return [a.sum_to_size(t.shape) for a, t in zip(adj_ins, ins)]
+
+
+def _schema(names, n_out):
+    args = ", ".join(f"Tensor {n}" for n in names)
+    ret = "Tensor" if n_out == 1 else "(" + ", ".join(["Tensor"] * n_out) + ")"
+    return f"({args}) -> {ret}"
+
+
+def _define_elementwise(spec: Elementwise):
+    n_in, n_out = len(spec.in_kinds), len(spec.out_kinds)
+    in_names = [f"x{i}" for i in range(n_in)]
+    grad_names = [f"grad{i}" for i in range(n_out)]
+
+    def forward(*ins):
+        outs = _launch_elementwise(spec, ins)
+        return outs[0] if n_out == 1 else tuple(outs)
+
+    def forward_fake(*ins):
+        batch = torch.broadcast_shapes(*(_batch_shape(t, k) for t, k in zip(ins, spec.in_kinds)))
+        outs = [ins[0].new_empty(tuple(batch) + KIND_SHAPE[k]) for k in spec.out_kinds]
+        return outs[0] if n_out == 1 else tuple(outs)
+
+    def backward_impl(*args):
+        ins, grads = args[:n_in], args[n_in:]
+        res = _launch_elementwise(spec, ins, grads=grads)
+        return res[0] if n_in == 1 else tuple(res)
+
+    def backward_fake(*args):
+        res = [t.new_empty(t.shape) for t in args[:n_in]]
+        return res[0] if n_in == 1 else tuple(res)
+
+    op = torch.library.custom_op(f"quatbatch::{spec.name}", forward, mutates_args=(), schema=_schema(in_names, n_out))
+    op.register_fake(forward_fake)
+    op_backward = torch.library.custom_op(
+        f"quatbatch::{spec.name}_backward", backward_impl, mutates_args=(), schema=_schema(in_names + grad_names, n_in)
+    )
+    op_backward.register_fake(backward_fake)
+
+    def setup_context(ctx, inputs, output):
+        ctx.save_for_backward(*inputs)
+
+    def backward(ctx, *grads):
+        ins = ctx.saved_tensors
+        batch = torch.broadcast_shapes(*(_batch_shape(t, k) for t, k in zip(ins, spec.in_kinds)))
+        grads = [
+            g if g is not None else ins[0].new_zeros(tuple(batch) + KIND_SHAPE[k])
+            for g, k in zip(grads, spec.out_kinds)
+        ]
+        res = op_backward(*ins, *grads)
+        res = (res,) if n_in == 1 else res
+        return tuple(r if need else None for r, need in zip(res, ctx.needs_input_grad))
+
+    op.register_autograd(backward, setup_context=setup_context)
+    return op
+
+
+ELEMENTWISE = [
+    Elementwise("multiply", quaternion.hamilton_product, (QUAT, QUAT), (QUAT,)),
+    Elementwise("conjugate", quaternion.conjugate, (QUAT,), (QUAT,)),
+    Elementwise("norm_squared", quaternion.norm_squared, (QUAT,), (SCALAR,)),
+    Elementwise("norm", quaternion.norm, (QUAT,), (SCALAR,)),
+    Elementwise("inverse", quaternion.inverse, (QUAT,), (QUAT,)),
+    Elementwise("normalize", quaternion.normalize, (QUAT,), (QUAT,)),
+    Elementwise("to_matrix", rotation.quat_to_matrix, (QUAT,), (MAT33,)),
+    Elementwise("to_matrix_unit", rotation.quat_to_matrix_unit, (QUAT,), (MAT33,)),
+    Elementwise("from_matrix", conversion.from_matrix, (MAT33,), (QUAT,)),
+    Elementwise("from_axis_angle", conversion.from_axis_angle, (VEC3, SCALAR), (QUAT,)),
+    Elementwise("to_axis_angle", conversion.to_axis_angle, (QUAT,), (VEC3, SCALAR)),
+    Elementwise("from_euler_zxz", conversion.from_euler_zxz, (SCALAR, SCALAR, SCALAR), (QUAT,)),
+    Elementwise("to_euler_zxz", conversion.to_euler_zxz, (QUAT,), (VEC3,)),
+    Elementwise("rotate_axis_angle", rotation.rotate_axis_angle, (VEC3, SCALAR, VEC3), (VEC3,)),
+]
+SPECS = {spec.name: spec for spec in ELEMENTWISE}
+OPS = {spec.name: _define_elementwise(spec) for spec in ELEMENTWISE}
+
+
+# -------------------------------------------------------------------------------------------
+# The point-rotation op
+# -------------------------------------------------------------------------------------------
+
+#: flat offsets are int32 inside the kernels: pieces stay below this many operator scalars
+_MAX_FLAT = (1 << 31) - 1
+
+
+@dataclass
+class _RotationLayout:
+    layout: str
+    batch: tuple[int, ...]
+    n: int
+    op: torch.Tensor  # flat-array source for the operator
+    points: torch.Tensor  # flat-array source for the points
+    shape: tuple[int, int, int, int] = (1, 1, 1, 1)
+    op_strides: tuple[int, int, int, int] = (0, 0, 0, 0)
+    point_strides: tuple[int, int, int, int] = (0, 0, 0, 0)
+
+
+def _rotation_layout(op: torch.Tensor, points: torch.Tensor, op_kind: str) -> _RotationLayout:
+    batch = tuple(torch.broadcast_shapes(_batch_shape(op, op_kind), points.shape[:-1]))
+    n = math.prod(batch)
+    size = KIND_SIZE[op_kind]
+    op, points = _unit_inner(op, op_kind), _unit_inner(points, VEC3)
+    if op.numel() == size and points.shape[:-1] == batch and points.is_contiguous():
+        return _RotationLayout("shared", batch, n, op.contiguous(), points)
+    if (
+        _batch_shape(op, op_kind) == batch
+        and points.shape[:-1] == batch
+        and op.is_contiguous()
+        and points.is_contiguous()
+    ):
+        return _RotationLayout("paired", batch, n, op, points)
+    views = _broadcast_views([op, points], [op_kind, VEC3], batch)
+    if views is None:  # more than four independent broadcast dimensions: copy them
+        full = [t.expand(batch + KIND_SHAPE[k]).contiguous() for t, k in ((op, op_kind), (points, VEC3))]
+        return _RotationLayout("paired", batch, n, *full)
+    vo, vp = views
+    return _RotationLayout(
+        "strided", batch, n, vo, vp, tuple(vo.shape[:4]), tuple(vo.stride()[:4]), tuple(vp.stride()[:4])
+    )
+
+
+def _pieces(lay: _RotationLayout, op_src: torch.Tensor, op_kind: str):
+    """Yield (first point, count, operator, points) pieces small enough for int32 flat offsets
+    (a paired batch of 4e8 quaternions is 1.6e9 scalars; beyond 2^31 it is launched in pieces)."""
+    per_piece = _MAX_FLAT // KIND_SIZE[op_kind]
+    if lay.layout == "strided" or lay.n <= per_piece:
+        yield 0, lay.n, op_src, lay.points
+        return
+    ops = op_src.reshape((-1,) + KIND_SHAPE[op_kind])
+    pts = lay.points.reshape(-1, 3)
+    for s in range(0, lay.n, per_piece):
+        m = min(per_piece, lay.n - s)
+        yield s, m, (op_src if lay.layout == "shared" else ops[s : s + m]), pts[s : s + m]
+
+
+def _layout_args(lay: _RotationLayout):
+    """The kernels' trailing arguments: thread offset, batch shape, element strides."""
+    return [0, wp.vec4i(*lay.shape), wp.vec4i(*lay.op_strides), wp.vec4i(*lay.point_strides)]
+
+
+def _form_name(method: str, assume_unit: bool) -> str:
+    return method + ("_unit" if assume_unit else "")
+
+
+def rotate_forward(op: torch.Tensor, points: torch.Tensor, form: str, inverse: bool) -> torch.Tensor:
+    spec = FORMS[form]
+    lay = _rotation_layout(op, points, spec.operator)
+    out = points.new_empty(lay.batch + (3,))
+    if lay.n == 0:
+        return out
+    op_src, kernel_form, op_kind = lay.op, form, spec.operator
+    if lay.layout == "shared" and form in ("matrix", "matrix_unit"):
+        # One quaternion for every point: build its matrix once, then apply that matrix.
+        to_matrix = SPECS["to_matrix_unit" if form == "matrix_unit" else "to_matrix"]
+        op_src = _launch_elementwise(to_matrix, [op_src.reshape(1, 4)])[0]
+        kernel_form, op_kind = "apply_matrix", MAT33
+    kernel = rotation_kernel(kernel_form, lay.layout, inverse)
+    flat_out = out.view(-1, 3)
+    for s, m, op_piece, points_piece in _pieces(lay, op_src, op_kind):
+        arrays = [rt.flat_array(op_piece), rt.flat_array(points_piece), rt.flat_array(flat_out[s : s + m])]
+        rt.launch(kernel, m, arrays + _layout_args(lay), out.device, start_index=len(arrays))
+    return out
+
+
+def rotate_backward(
+    op: torch.Tensor,
+    points: torch.Tensor,
+    grad: torch.Tensor,
+    form: str,
+    inverse: bool,
+    need_op: bool,
+    need_points: bool,
+):
+    spec = FORMS[form]
+    lay = _rotation_layout(op, points, spec.operator)
+    op_shape = KIND_SHAPE[spec.operator]
+    grad_op = op.new_empty(lay.batch + op_shape) if need_op else op.new_empty(0)
+    grad_points = points.new_empty(lay.batch + (3,)) if need_points else points.new_empty(0)
+    if lay.n > 0 and (need_op or need_points):
+        kernel = rotation_backward_kernel(form, lay.layout, inverse, need_op, need_points)
+        # incoming gradients are often expanded (the gradient of a .sum()): one contiguous copy
+        g = grad.expand(lay.batch + (3,)).contiguous().view(-1, 3)
+        gop = grad_op.view((-1,) + op_shape) if need_op else grad_op
+        gpt = grad_points.view(-1, 3) if need_points else grad_points
+        for s, m, op_piece, points_piece in _pieces(lay, lay.op, spec.operator):
+            arrays = [
+                rt.flat_array(op_piece),
+                rt.flat_array(points_piece),
+                rt.flat_array(g[s : s + m]),
+                rt.flat_array(gop[s : s + m] if need_op else gop),
+                rt.flat_array(gpt[s : s + m] if need_points else gpt),
+            ]
+            rt.launch(kernel, m, arrays + _layout_args(lay), points.device, start_index=len(arrays))
+    if need_op:
+        grad_op = grad_op.sum_to_size(op.shape)
+    if need_points:
+        grad_points = grad_points.sum_to_size(points.shape)
+    return grad_op, grad_points
+
+
+@torch.library.custom_op("quatbatch::rotate_points", mutates_args=())
+def rotate_points(op: torch.Tensor, points: torch.Tensor, form: str, inverse: bool) -> torch.Tensor:
+    return rotate_forward(op, points, form, inverse)
+
+
+@rotate_points.register_fake
+def _(op, points, form, inverse):
+    kind = FORMS[form].operator
+    batch = torch.broadcast_shapes(_batch_shape(op, kind), points.shape[:-1])
+    return points.new_empty(tuple(batch) + (3,))
+
+
+@torch.library.custom_op("quatbatch::rotate_points_backward", mutates_args=())
+def rotate_points_backward(
+    op: torch.Tensor,
+    points: torch.Tensor,
+    grad: torch.Tensor,
+    form: str,
+    inverse: bool,
+    need_op: bool,
+    need_points: bool,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    return rotate_backward(op, points, grad, form, inverse, need_op, need_points)
+
+
+@rotate_points_backward.register_fake
+def _(op, points, grad, form, inverse, need_op, need_points):
+    return (op.new_empty(op.shape) if need_op else op.new_empty(0)), (
+        points.new_empty(points.shape) if need_points else points.new_empty(0)
+    )
+
+
+def _rotate_setup_context(ctx, inputs, output):
+    op, points, form, inverse = inputs
+    ctx.save_for_backward(op, points)
+    ctx.form, ctx.inverse = form, inverse
+
+
+def _rotate_backward(ctx, grad):
+    op, points = ctx.saved_tensors
+    need_op, need_points = ctx.needs_input_grad[0], ctx.needs_input_grad[1]
+    grad_op, grad_points = rotate_points_backward(op, points, grad, ctx.form, ctx.inverse, need_op, need_points)
+    return (grad_op if need_op else None), (grad_points if need_points else None), None, None
+
+
+rotate_points.register_autograd(_rotate_backward, setup_context=_rotate_setup_context)
