@@ -4,8 +4,8 @@ Two index spaces, chosen by the torch layer:
 
 * 1-D: every operand already has the output's batch shape, laid out contiguously (the common
   case, and every unary op). Warp compiles a contiguous 1-D CPU launch into a plain loop the C
-  compiler can vectorise; ``start`` offsets the thread index so the CPU can run disjoint slices
-  of one launch from several threads.
+  compiler can vectorise (the index must stay the bare thread index for that), and the CPU can
+  run disjoint slices of the arrays from several threads.
 * 4-D: genuine broadcasting. Operands are views with stride 0 along broadcast dimensions, read in
   place (nothing is materialised). Unravelling a 4-D thread index costs integer divisions, which
   is why the 1-D form exists.
@@ -24,30 +24,29 @@ import warp as wp
 from .types import SCALAR_TYPES, warp_type
 
 
-def _overloads(kernel, kinds: tuple[str, ...], ndim: int, extra: tuple = ()) -> None:
+def _overloads(kernel, kinds: tuple[str, ...], ndim: int) -> None:
     for scalar in SCALAR_TYPES:
-        wp.overload(kernel, [wp.array(dtype=warp_type(k, scalar), ndim=ndim) for k in kinds] + list(extra))
+        wp.overload(kernel, [wp.array(dtype=warp_type(k, scalar), ndim=ndim) for k in kinds])
 
 
 @functools.cache
 def elementwise_kernel(func, in_kinds: tuple[str, ...], out_kinds: tuple[str, ...], ndim: int) -> wp.Kernel:
     """A kernel computing ``outs = func(*ins)`` per element, for 1 to 3 inputs and 1 or 2 outputs.
 
-    Its arguments are the inputs, then the outputs, then (1-D only) the thread offset ``start``.
+    Its arguments are the inputs, then the outputs.
     """
     arity = (len(in_kinds), len(out_kinds))
     kinds = in_kinds + out_kinds
     if ndim not in (1, 4):
         raise ValueError(f"ndim must be 1 or 4, got {ndim}")
-    extra = (int,) if ndim == 1 else ()
 
     # Warp kernels take a fixed argument list, so each arity spells out its own signature; the
     # bodies are the same three lines.
     if arity == (1, 1) and ndim == 1:
 
         @wp.kernel(module="unique")
-        def kernel(a: wp.array(dtype=Any), out: wp.array(dtype=Any), start: int):
-            i = start + wp.tid()
+        def kernel(a: wp.array(dtype=Any), out: wp.array(dtype=Any)):
+            i = wp.tid()
             out[i] = func(a[i])
 
     elif arity == (1, 1):
@@ -60,8 +59,8 @@ def elementwise_kernel(func, in_kinds: tuple[str, ...], out_kinds: tuple[str, ..
     elif arity == (2, 1) and ndim == 1:
 
         @wp.kernel(module="unique")
-        def kernel(a: wp.array(dtype=Any), b: wp.array(dtype=Any), out: wp.array(dtype=Any), start: int):
-            i = start + wp.tid()
+        def kernel(a: wp.array(dtype=Any), b: wp.array(dtype=Any), out: wp.array(dtype=Any)):
+            i = wp.tid()
             out[i] = func(a[i], b[i])
 
     elif arity == (2, 1):
@@ -74,10 +73,8 @@ def elementwise_kernel(func, in_kinds: tuple[str, ...], out_kinds: tuple[str, ..
     elif arity == (3, 1) and ndim == 1:
 
         @wp.kernel(module="unique")
-        def kernel(
-            a: wp.array(dtype=Any), b: wp.array(dtype=Any), c: wp.array(dtype=Any), out: wp.array(dtype=Any), start: int
-        ):
-            i = start + wp.tid()
+        def kernel(a: wp.array(dtype=Any), b: wp.array(dtype=Any), c: wp.array(dtype=Any), out: wp.array(dtype=Any)):
+            i = wp.tid()
             out[i] = func(a[i], b[i], c[i])
 
     elif arity == (3, 1):
@@ -92,8 +89,8 @@ def elementwise_kernel(func, in_kinds: tuple[str, ...], out_kinds: tuple[str, ..
     elif arity == (1, 2) and ndim == 1:
 
         @wp.kernel(module="unique")
-        def kernel(a: wp.array(dtype=Any), out0: wp.array(dtype=Any), out1: wp.array(dtype=Any), start: int):
-            i = start + wp.tid()
+        def kernel(a: wp.array(dtype=Any), out0: wp.array(dtype=Any), out1: wp.array(dtype=Any)):
+            i = wp.tid()
             r0, r1 = func(a[i])
             out0[i] = r0
             out1[i] = r1
@@ -110,5 +107,5 @@ def elementwise_kernel(func, in_kinds: tuple[str, ...], out_kinds: tuple[str, ..
     else:
         raise ValueError(f"no elementwise kernel for {arity[0]} inputs and {arity[1]} outputs")
 
-    _overloads(kernel, kinds, ndim, extra)
+    _overloads(kernel, kinds, ndim)
     return kernel

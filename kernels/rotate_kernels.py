@@ -13,6 +13,10 @@ Why flat arrays and one point per thread: Warp 1.20 compiles a contiguous 1-D CP
 plain loop over the thread index with constant strides, which LLVM's loop vectoriser turns into
 SIMD code across threads (measured in benchmarks/); vector-typed arrays and several points per
 thread both measured slower on the CPU, and one point per thread is also what a GPU wants.
+The index must be the bare thread index: adding a runtime offset (``start + wp.tid()``) stopped
+the vectoriser (0 packed instructions, 2x slower), so CPU threads get slices of the arrays
+instead; only the strided layout, which unravels its index with divisions anyway, takes
+``start``.
 
 Backward kernels write (never accumulate) per-point gradients, so no buffer needs zero-filling
 and no two threads touch one address; the torch layer sums them over broadcast dimensions.
@@ -133,7 +137,9 @@ def rotation_kernel(form: str, layout: str, inverse: bool) -> wp.Kernel:
         op_strides: wp.vec4i,
         point_strides: wp.vec4i,
     ):
-        p = start + wp.tid()
+        p = wp.tid()
+        if wp.static(layout == "strided"):
+            p = p + start
         o, v = offsets(p, shape, op_strides, point_strides)
         a = load_op(op, o)
         if wp.static(inverse):
@@ -171,7 +177,9 @@ def rotation_backward_kernel(
         op_strides: wp.vec4i,
         point_strides: wp.vec4i,
     ):
-        p = start + wp.tid()
+        p = wp.tid()
+        if wp.static(layout == "strided"):
+            p = p + start
         o, v = offsets(p, shape, op_strides, point_strides)
         a = load_op(op, o)
         if wp.static(inverse):

@@ -61,6 +61,9 @@ def same_dtype_device(named: Sequence[tuple[str, torch.Tensor]]) -> None:
 
 def broadcast(named: Sequence[tuple[str, torch.Size]]) -> torch.Size:
     """The broadcast of the named batch shapes, or a ValueError quoting them all."""
+    first = named[0][1]
+    if all(s == first for _, s in named[1:]):
+        return first  # the common case, without torch.broadcast_shapes' ~10 us
     try:
         return torch.broadcast_shapes(*(s for _, s in named))
     except RuntimeError:

@@ -37,6 +37,14 @@ def _batch_shape(t: torch.Tensor, kind: str) -> torch.Size:
     return t.shape[: t.dim() - len(KIND_SHAPE[kind])]
 
 
+def broadcast_batch(*shapes: torch.Size) -> torch.Size:
+    """torch.broadcast_shapes, with the common all-equal case answered without it (~10 us)."""
+    first = shapes[0]
+    if all(s == first for s in shapes[1:]):
+        return first
+    return torch.broadcast_shapes(*shapes)
+
+
 def _coalesce(shape: tuple[int, ...], strides: list[tuple[int, ...]]):
     """Drop size-1 dimensions and merge neighbours that every operand walks as one (stride[d] ==
     stride[d+1] * shape[d+1]), so most broadcast patterns fit in few dimensions."""
@@ -98,7 +106,7 @@ class Elementwise:
 
 def _elementwise_layout(ins, in_kinds):
     """(batch, n, arrays-builder inputs, ndim) for an elementwise launch."""
-    batch = torch.broadcast_shapes(*(_batch_shape(t, k) for t, k in zip(ins, in_kinds)))
+    batch = broadcast_batch(*(_batch_shape(t, k) for t, k in zip(ins, in_kinds)))
     n = math.prod(batch)
     ins = [_unit_inner(t, k) for t, k in zip(ins, in_kinds)]
     same = all(_batch_shape(t, k) == batch and t.is_contiguous() for t, k in zip(ins, in_kinds))
@@ -125,7 +133,7 @@ def _launch_elementwise(spec: Elementwise, ins, outs=None, grads=None):
     scalar = rt.scalar_type(dtype)
     batch, n, views, ndim = _elementwise_layout(ins, spec.in_kinds)
     if outs is None:
-        outs = [ins[0].new_empty(tuple(batch) + KIND_SHAPE[k]) for k in spec.out_kinds]
+        outs = [rt.new_output(ins[0], tuple(batch) + KIND_SHAPE[k]) for k in spec.out_kinds]
     if n == 0:
         if grads is None:
             return outs
@@ -134,13 +142,12 @@ def _launch_elementwise(spec: Elementwise, ins, outs=None, grads=None):
     in_types = [warp_type(k, scalar) for k in spec.in_kinds]
     out_types = [warp_type(k, scalar) for k in spec.out_kinds]
     out_views = _out_views(outs, spec.out_kinds, n, ndim, views[0])
-    args = [rt.typed_array(v, ty) for v, ty in zip(views, in_types)]
-    args += [rt.typed_array(o, ty) for o, ty in zip(out_views, out_types)]
-    start_index = len(args) if ndim == 1 else None
-    if ndim == 1:
-        args.append(0)
+    args = [rt.typed(v, ty) for v, ty in zip(views, in_types)]
+    args += [rt.typed(o, ty) for o, ty in zip(out_views, out_types)]
+    # 1-D launches split across CPU threads by slicing every array (one element per thread)
+    dim, split = (n, [1] * len(args)) if ndim == 1 else (tuple(views[0].shape[:4]), None)
     if grads is None:
-        rt.launch(kernel, n if ndim == 1 else tuple(views[0].shape[:4]), args, device, start_index=start_index)
+        rt.launch(kernel, dim, args, device, split=split)
         return outs
 
     # Backward: full-size adjoint buffers per input (zeroed: Warp adjoints accumulate), the
@@ -148,13 +155,9 @@ def _launch_elementwise(spec: Elementwise, ins, outs=None, grads=None):
     adj_ins = [torch.zeros(tuple(batch) + KIND_SHAPE[k], dtype=dtype, device=device) for k in spec.in_kinds]
     adj_in_views = _out_views(adj_ins, spec.in_kinds, n, ndim, views[0])
     grad_views = _out_views([g.contiguous() for g in grads], spec.out_kinds, n, ndim, views[0])
-    adj = [rt.typed_array(a, ty) for a, ty in zip(adj_in_views, in_types)]
-    adj += [rt.typed_array(g, ty) for g, ty in zip(grad_views, out_types)]
-    if ndim == 1:
-        adj.append(None)
-    rt.launch(
-        kernel, n if ndim == 1 else tuple(views[0].shape[:4]), args, device, start_index=start_index, adj_inputs=adj
-    )
+    adj = [rt.typed(a, ty) for a, ty in zip(adj_in_views, in_types)]
+    adj += [rt.typed(g, ty) for g, ty in zip(grad_views, out_types)]
+    rt.launch(kernel, dim, args, device, split=split, adj_args=adj, adj_split=split)
     return [a.sum_to_size(t.shape) for a, t in zip(adj_ins, ins)]
 
 
@@ -174,7 +177,7 @@ def _define_elementwise(spec: Elementwise):
         return outs[0] if n_out == 1 else tuple(outs)
 
     def forward_fake(*ins):
-        batch = torch.broadcast_shapes(*(_batch_shape(t, k) for t, k in zip(ins, spec.in_kinds)))
+        batch = broadcast_batch(*(_batch_shape(t, k) for t, k in zip(ins, spec.in_kinds)))
         outs = [ins[0].new_empty(tuple(batch) + KIND_SHAPE[k]) for k in spec.out_kinds]
         return outs[0] if n_out == 1 else tuple(outs)
 
@@ -199,7 +202,7 @@ def _define_elementwise(spec: Elementwise):
 
     def backward(ctx, *grads):
         ins = ctx.saved_tensors
-        batch = torch.broadcast_shapes(*(_batch_shape(t, k) for t, k in zip(ins, spec.in_kinds)))
+        batch = broadcast_batch(*(_batch_shape(t, k) for t, k in zip(ins, spec.in_kinds)))
         grads = [
             g if g is not None else ins[0].new_zeros(tuple(batch) + KIND_SHAPE[k])
             for g, k in zip(grads, spec.out_kinds)
@@ -253,7 +256,10 @@ class _RotationLayout:
 
 
 def _rotation_layout(op: torch.Tensor, points: torch.Tensor, op_kind: str) -> _RotationLayout:
-    batch = tuple(torch.broadcast_shapes(_batch_shape(op, op_kind), points.shape[:-1]))
+    op_batch, point_batch = _batch_shape(op, op_kind), points.shape[:-1]
+    if op_batch == point_batch and op.is_contiguous() and points.is_contiguous():  # the common case first
+        return _RotationLayout("paired", tuple(point_batch), points.numel() // 3, op, points)
+    batch = tuple(broadcast_batch(op_batch, point_batch))
     n = math.prod(batch)
     size = KIND_SIZE[op_kind]
     op, points = _unit_inner(op, op_kind), _unit_inner(points, VEC3)
@@ -276,23 +282,43 @@ def _rotation_layout(op: torch.Tensor, points: torch.Tensor, op_kind: str) -> _R
     )
 
 
-def _pieces(lay: _RotationLayout, op_src: torch.Tensor, op_kind: str):
-    """Yield (first point, count, operator, points) pieces small enough for int32 flat offsets
-    (a paired batch of 4e8 quaternions is 1.6e9 scalars; beyond 2^31 it is launched in pieces)."""
+def _pieces(lay: _RotationLayout, op_src: torch.Tensor, op_kind: str, *per_point: torch.Tensor):
+    """Yield (count, operator, points, *per_point) pieces small enough for int32 flat offsets
+    (a paired batch of 4e8 quaternions is 1.6e9 scalars; beyond 2^31 it is launched in pieces).
+    ``per_point`` are (n, k) buffers sliced alongside (outputs, gradients)."""
     per_piece = _MAX_FLAT // KIND_SIZE[op_kind]
     if lay.layout == "strided" or lay.n <= per_piece:
-        yield 0, lay.n, op_src, lay.points
+        yield (lay.n, op_src, lay.points, *per_point)
         return
     ops = op_src.reshape((-1,) + KIND_SHAPE[op_kind])
     pts = lay.points.reshape(-1, 3)
     for s in range(0, lay.n, per_piece):
         m = min(per_piece, lay.n - s)
-        yield s, m, (op_src if lay.layout == "shared" else ops[s : s + m]), pts[s : s + m]
+        piece = [b[s : s + m] if b.numel() else b for b in per_point]
+        yield (m, op_src if lay.layout == "shared" else ops[s : s + m], pts[s : s + m], *piece)
+
+
+def _split(lay: _RotationLayout, op_size: int, *per_point):
+    """How a CPU launch is cut across threads: the paired and shared layouts slice every per-point
+    array (the operator too, when paired; ``per_point`` gives scalars per point of the arrays
+    after the operator, None for an empty placeholder); the strided layout offsets its thread
+    index instead (argument 3 + len(per_point) of its kernel, ``start``)."""
+    n_arrays = 1 + len(per_point)
+    if lay.layout == "strided":
+        return {"start_index": n_arrays}
+    op_split = op_size if lay.layout == "paired" else None
+    return {"split": [op_split, *per_point] + [None] * 4}
 
 
 def _layout_args(lay: _RotationLayout):
     """The kernels' trailing arguments: thread offset, batch shape, element strides."""
+    if lay.layout != "strided":
+        return _UNUSED_LAYOUT_ARGS
     return [0, wp.vec4i(*lay.shape), wp.vec4i(*lay.op_strides), wp.vec4i(*lay.point_strides)]
+
+
+#: paired and shared kernels ignore the shape and strides: pass the same objects every time
+_UNUSED_LAYOUT_ARGS = [0, wp.vec4i(1, 1, 1, 1), wp.vec4i(0, 0, 0, 0), wp.vec4i(0, 0, 0, 0)]
 
 
 def _form_name(method: str, assume_unit: bool) -> str:
@@ -302,7 +328,7 @@ def _form_name(method: str, assume_unit: bool) -> str:
 def rotate_forward(op: torch.Tensor, points: torch.Tensor, form: str, inverse: bool) -> torch.Tensor:
     spec = FORMS[form]
     lay = _rotation_layout(op, points, spec.operator)
-    out = points.new_empty(lay.batch + (3,))
+    out = rt.new_output(points, lay.batch + (3,))
     if lay.n == 0:
         return out
     op_src, kernel_form, op_kind = lay.op, form, spec.operator
@@ -312,10 +338,10 @@ def rotate_forward(op: torch.Tensor, points: torch.Tensor, form: str, inverse: b
         op_src = _launch_elementwise(to_matrix, [op_src.reshape(1, 4)])[0]
         kernel_form, op_kind = "apply_matrix", MAT33
     kernel = rotation_kernel(kernel_form, lay.layout, inverse)
-    flat_out = out.view(-1, 3)
-    for s, m, op_piece, points_piece in _pieces(lay, op_src, op_kind):
-        arrays = [rt.flat_array(op_piece), rt.flat_array(points_piece), rt.flat_array(flat_out[s : s + m])]
-        rt.launch(kernel, m, arrays + _layout_args(lay), out.device, start_index=len(arrays))
+    split = _split(lay, KIND_SIZE[op_kind], 3, 3)
+    for m, op_piece, points_piece, out_piece in _pieces(lay, op_src, op_kind, out.view(-1, 3)):
+        arrays = [rt.flat(op_piece), rt.flat(points_piece), rt.flat(out_piece)]
+        rt.launch(kernel, m, arrays + _layout_args(lay), out.device, **split)
     return out
 
 
@@ -330,24 +356,20 @@ def rotate_backward(
 ):
     spec = FORMS[form]
     lay = _rotation_layout(op, points, spec.operator)
+    size = KIND_SIZE[spec.operator]
     op_shape = KIND_SHAPE[spec.operator]
-    grad_op = op.new_empty(lay.batch + op_shape) if need_op else op.new_empty(0)
-    grad_points = points.new_empty(lay.batch + (3,)) if need_points else points.new_empty(0)
+    grad_op = rt.new_output(op, lay.batch + op_shape) if need_op else op.new_empty(0)
+    grad_points = rt.new_output(points, lay.batch + (3,)) if need_points else points.new_empty(0)
     if lay.n > 0 and (need_op or need_points):
         kernel = rotation_backward_kernel(form, lay.layout, inverse, need_op, need_points)
         # incoming gradients are often expanded (the gradient of a .sum()): one contiguous copy
         g = grad.expand(lay.batch + (3,)).contiguous().view(-1, 3)
         gop = grad_op.view((-1,) + op_shape) if need_op else grad_op
         gpt = grad_points.view(-1, 3) if need_points else grad_points
-        for s, m, op_piece, points_piece in _pieces(lay, lay.op, spec.operator):
-            arrays = [
-                rt.flat_array(op_piece),
-                rt.flat_array(points_piece),
-                rt.flat_array(g[s : s + m]),
-                rt.flat_array(gop[s : s + m] if need_op else gop),
-                rt.flat_array(gpt[s : s + m] if need_points else gpt),
-            ]
-            rt.launch(kernel, m, arrays + _layout_args(lay), points.device, start_index=len(arrays))
+        split = _split(lay, size, 3, 3, size if need_op else None, 3 if need_points else None)
+        for m, *pieces in _pieces(lay, lay.op, spec.operator, g, gop, gpt):
+            arrays = [rt.flat(p) for p in pieces]
+            rt.launch(kernel, m, arrays + _layout_args(lay), points.device, **split)
     if need_op:
         grad_op = grad_op.sum_to_size(op.shape)
     if need_points:

@@ -11,7 +11,8 @@ from __future__ import annotations
 import torch
 
 from . import _checks
-from ._ops import OPS, _form_name, rotate_points
+from ._ops import OPS, _form_name, rotate_forward, rotate_points
+from ._runtime import eager_fast_path
 
 #: the method the CPU benchmark measures fastest (benchmarks/results/cpu-report.md)
 DEFAULT_METHOD = "rodrigues"
@@ -61,6 +62,8 @@ def rotate(
         tensor([0., 1., 0.])
     """
     q, points, form = _rotation_inputs(q, points, method, assume_unit)
+    if eager_fast_path(q, points):
+        return rotate_forward(q, points, form, False)
     return rotate_points(q, points, form, False)
 
 
@@ -85,6 +88,8 @@ def rotate_frame(
         ValueError, TypeError: as :func:`rotate`.
     """
     q, points, form = _rotation_inputs(q, points, method, assume_unit)
+    if eager_fast_path(q, points):
+        return rotate_forward(q, points, form, True)
     return rotate_points(q, points, form, True)
 
 

@@ -8,8 +8,10 @@ otherwise one serial loop).
 
 from __future__ import annotations
 
+import ctypes
 import math
 import os
+import sys
 import threading
 from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
@@ -22,15 +24,19 @@ wp.config.log_level = wp.LOG_WARNING
 
 _init_lock = threading.Lock()
 _initialised = False
+#: Warp's array descriptor struct (data, grad, ndim, shape, strides), taken from what
+#: ``wp.from_torch(..., return_ctype=True)`` returns rather than from Warp's private modules
+_array_t = None
 
 
 def ensure_init() -> None:
     """Initialise Warp once (it must run before ``wp.device_from_torch``)."""
-    global _initialised
+    global _initialised, _array_t
     if not _initialised:
         with _init_lock:
             if not _initialised:
                 wp.init()
+                _array_t = type(wp.from_torch(torch.zeros(1), requires_grad=False, return_ctype=True))
                 _initialised = True
 
 
@@ -122,21 +128,76 @@ def scalar_type(dtype: torch.dtype):
     return wp.float64 if dtype == torch.float64 else wp.float32
 
 
-def flat_array(t: torch.Tensor) -> wp.array:
-    """A 1-D scalar Warp array over the storage span a (contiguous or strided) tensor reads."""
-    ensure_init()
-    if t.is_contiguous():
-        t = t.reshape(-1)
-    else:
+def _element_dims(wp_type) -> int:
+    """0 for a scalar element, 1 for a vector, 2 for a matrix."""
+    return len(getattr(wp_type, "_shape_", ()))
+
+
+def flat(t: torch.Tensor) -> tuple:
+    """A kernel argument: the 1-D scalar array over the storage a tensor reads (its span, for a
+    strided tensor), for the flat-array kernels."""
+    if not t.is_contiguous():
         span = 1 + sum((s - 1) * st for s, st in zip(t.shape, t.stride()) if s > 0)
         t = t.as_strided((span,), (1,))
-    return wp.from_torch(t, dtype=scalar_type(t.dtype), requires_grad=False)
+    return (t, scalar_type(t.dtype), True)
 
 
-def typed_array(t: torch.Tensor, wp_type) -> wp.array:
-    """A Warp array of vector/matrix/scalar elements over ``t`` (zero-copy, strides kept)."""
-    ensure_init()
-    return wp.from_torch(t, dtype=wp_type, requires_grad=False)
+def typed(t: torch.Tensor, wp_type) -> tuple:
+    """A kernel argument: ``t`` as an array of Warp ``wp_type`` elements (its trailing
+    dimensions are the element), with its own strides (0 along broadcast dimensions)."""
+    return (t, wp_type, False)
+
+
+def _warp_array(arg) -> wp.array:
+    t, wp_type, is_flat = arg
+    return wp.from_torch(t.reshape(-1) if is_flat else t, dtype=wp_type, requires_grad=False)
+
+
+def _is_array(arg) -> bool:
+    return isinstance(arg, tuple)
+
+
+# -------------------------------------------------------------------------------------------
+# Output buffers
+# -------------------------------------------------------------------------------------------
+
+#: outputs at least this large get transparent huge pages on Linux (see ``new_output``)
+HUGE_PAGE_MIN_BYTES = 4 << 20
+_HUGE = 2 << 20
+_MADV_HUGEPAGE = 14
+_libc = None
+
+
+def _madvise_huge(t: torch.Tensor) -> None:
+    global _libc
+    if _libc is None:
+        try:
+            _libc = ctypes.CDLL(None, use_errno=True)
+            _libc.madvise.argtypes = (ctypes.c_void_p, ctypes.c_size_t, ctypes.c_int)
+        except (OSError, AttributeError):
+            _libc = False
+    if not _libc:
+        return
+    ptr = t.data_ptr()
+    start = -(-ptr // _HUGE) * _HUGE
+    end = (ptr + t.untyped_storage().nbytes()) // _HUGE * _HUGE
+    if end > start:
+        _libc.madvise(start, end - start, _MADV_HUGEPAGE)  # advice only: failure changes nothing
+
+
+def new_output(like: torch.Tensor, shape) -> torch.Tensor:
+    """An uninitialised result tensor on ``like``'s device and dtype.
+
+    A large CPU allocation comes straight from the OS, and the first write to each 4 KiB page
+    faults: for 4e6 rotated points (48 MB) the faults cost more than the rotation itself
+    (measured: 15 ms of faults against a 3.5 ms copy). Where the kernel runs with transparent huge
+    pages in ``madvise`` mode (the common Linux default), advising the fresh range before the
+    kernel's first write makes that 24 faults instead of 12,000.
+    """
+    t = like.new_empty(shape)
+    if t.device.type == "cpu" and sys.platform == "linux" and t.nbytes >= HUGE_PAGE_MIN_BYTES:
+        _madvise_huge(t)
+    return t
 
 
 # -------------------------------------------------------------------------------------------
@@ -144,45 +205,216 @@ def typed_array(t: torch.Tensor, wp_type) -> wp.array:
 # -------------------------------------------------------------------------------------------
 
 
+class _Command:
+    """A recorded ``wp.Launch`` replayed with new arguments.
+
+    ``wp.launch`` re-infers the overload and re-packs every argument on each call (~45 us here,
+    more than a 64-point rotation takes). A replay instead rewrites, in place, the array
+    descriptors (data pointer, shape, byte strides) the command already holds, and re-packs other
+    values only when they change: a few microseconds in all.
+    """
+
+    def __init__(self, kernel, args, adj_args, wdev):
+        ensure_init()
+        inputs = [_warp_array(a) if _is_array(a) else a for a in args]
+        kwargs = {}
+        if adj_args is not None:
+            adj = [_warp_array(a) if _is_array(a) else a for a in adj_args]
+            kwargs = dict(adjoint=True, adj_inputs=adj)
+        self.cmd = wp.launch(kernel, dim=1, inputs=inputs, device=wdev, record_tape=False, record_cmd=True, **kwargs)
+        # The recorded arrays would keep the first call's tensors alive; they only serve Warp's
+        # graph-capture relocation, which quatbatch does not use.
+        self.cmd.fwd_args = self.cmd.adj_args = None
+        self.arrays = []  # (adjoint, index, descriptor struct installed there, is_flat)
+        self.values = []  # (adjoint, index) of the non-array arguments
+        self.packed = {}  # (adjoint, index) -> the value last packed there
+        self.dim = None
+        for adjoint, group in ((False, args), (True, adj_args or ())):
+            for i, a in enumerate(group):
+                if _is_array(a):
+                    d = _array_t()
+                    if a[2]:  # flat arrays: 1-D and contiguous, only pointer and length change
+                        d.ndim = 1
+                        d.strides[0] = a[0].element_size()
+                    self.cmd.set_param_at_index_from_ctype(i, d, adjoint=adjoint)
+                    self.arrays.append((adjoint, i, d, a[2]))
+                elif a is not None:
+                    self.values.append((adjoint, i))
+        self.cpu_call = self._direct_cpu_call(adj_args is not None) if wdev.is_cpu else None
+
+    def _direct_cpu_call(self, adjoint: bool):
+        """On the CPU, call the compiled entry point with argument structs kept across calls.
+
+        Warp's own replay (``Launch.launch`` -> ``invoke``) rebuilds a ctypes struct of every
+        argument per call (~6 us); here the structs are built once, in Warp's own layout (one
+        field per kernel argument, typed as the packed parameter), and the array descriptors
+        rewritten in place are the structs' own fields. Returns None, and the command falls back
+        to ``Launch.launch``, if this Warp's command objects look different.
+        """
+        cmd = self.cmd
+        try:
+            labels = [a.label for a in cmd.kernel.adj.args]
+            func = cmd.hooks.backward if adjoint else cmd.hooks.forward
+            params = cmd.params
+        except AttributeError:
+            return None
+        n = len(labels)
+        structs = []
+        for offset in (0, n) if adjoint else (0,):
+            fields = [(labels[i], type(params[1 + offset + i])) for i in range(n)]
+            struct = type("QuatbatchKernelArgs", (ctypes.Structure,), {"_fields_": fields})()
+            for i in range(n):
+                setattr(struct, labels[i], params[1 + offset + i])
+            structs.append(struct)
+        # the descriptors to rewrite are now the structs' embedded fields
+        self.arrays = [(a, i, getattr(structs[a], labels[i]), f) for a, i, _, f in self.arrays]
+        self.labels, self.structs, self.func = labels, structs, func
+        return [ctypes.byref(s) for s in structs]
+
+    def launch(self, stream=None):
+        if self.cpu_call is None:
+            self.cmd.launch(stream)
+        else:
+            self.func(ctypes.byref(self.cmd.params[0]), *self.cpu_call)
+
+    def bind(self, args, adj_args, dim):
+        """Point the command at this call's arguments and thread count."""
+        for adjoint, i, d, is_flat in self.arrays:
+            t, wp_type, _ = adj_args[i] if adjoint else args[i]
+            d.data = t.data_ptr()
+            if is_flat:
+                d.shape[0] = t.numel()
+                continue
+            nd = t.dim() - _element_dims(wp_type)
+            item = t.element_size()
+            d.ndim = nd
+            for j in range(nd):
+                d.shape[j] = t.shape[j]
+                d.strides[j] = t.stride(j) * item
+        for key in self.values:
+            adjoint, i = key
+            self.set_value(i, adj_args[i] if adjoint else args[i], adjoint)
+        if dim != self.dim:
+            self.cmd.set_dim(dim)
+            self.dim = dim
+
+    def set_value(self, i, value, adjoint=False):
+        old = self.packed.get((adjoint, i), _MISSING)
+        # our own constant objects (vec4i layouts) compare by identity; ints by value
+        if old is not value and (type(value) is not int or old != value):
+            self.cmd.set_param_at_index(i, value, adjoint=adjoint)  # packing costs ~1 us
+            self.packed[(adjoint, i)] = value
+            if self.cpu_call is not None:
+                offset = len(self.labels) if adjoint else 0
+                setattr(self.structs[int(adjoint)], self.labels[i], self.cmd.params[1 + offset + i])
+
+
+_MISSING = object()
+
+
+class _Commands(threading.local):
+    """Recorded commands per calling thread (concurrent callers never share one), keyed by
+    kernel, device, the first array's element type (which fixes the overload), adjointness and
+    CPU slice slot."""
+
+    def __init__(self):
+        self.cache: dict = {}
+
+
+_commands = _Commands()
+
+
+def _command(kernel, args, adj_args, wdev, slot) -> _Command:
+    key = (kernel, wdev.alias, args[0][1], adj_args is not None, slot)
+    cmd = _commands.cache.get(key)
+    if cmd is None:
+        cmd = _commands.cache[key] = _Command(kernel, args, adj_args, wdev)
+    return cmd
+
+
+def _slice(arg, k, s, m):
+    """The part of an array argument that threads [s, s + m) own, k leading entries each."""
+    if k is None or not _is_array(arg):
+        return arg
+    t, wp_type, is_flat = arg
+    if is_flat:  # flat arguments may be handed over unflattened: k counts scalars
+        t = t.reshape(-1)
+    return (t[s * k : (s + m) * k], wp_type, is_flat)
+
+
 def launch(
     kernel: wp.Kernel,
-    n: int,
-    inputs: Sequence,
+    dim,
+    args: Sequence,
     device: torch.device,
     *,
+    split: Sequence | None = None,
     start_index: int | None = None,
-    adj_inputs: Sequence | None = None,
+    adj_args: Sequence | None = None,
+    adj_split: Sequence | None = None,
 ) -> None:
-    """Launch ``kernel`` over ``n`` threads on ``device``.
+    """Launch ``kernel`` over ``dim`` threads (an int, or a tuple for multi-dimensional kernels).
 
-    On the CPU, when ``start_index`` names the kernel's thread-offset argument, the range is cut
-    into disjoint slices run concurrently by up to ``get_num_threads()`` threads. On CUDA the launch
-    goes on torch's current stream. ``adj_inputs`` makes it an adjoint launch (Warp's generated
-    backward), whose adjoint buffers accumulate and so must start zeroed.
+    ``args`` are the kernel's arguments in order: arrays as built by ``flat`` or ``typed``, other
+    values as they are. On the CPU a 1-D launch can be cut into disjoint slices that up to
+    ``get_num_threads()`` threads run at once: ``split`` gives, per argument, how many leading
+    entries of that array one thread owns (the array is sliced per chunk), or None where every
+    chunk reads the whole argument; ``start_index`` names a thread-offset argument for kernels
+    whose indexing cannot be sliced. On CUDA the launch goes on torch's current stream.
+    ``adj_args`` (sliced by ``adj_split``) makes it an adjoint launch (Warp's generated backward);
+    its adjoint buffers accumulate, so they must start zeroed.
     """
+    n = math.prod(dim) if isinstance(dim, tuple) else dim
     if n == 0:
         return
     wdev = warp_device(device)
-    stream = warp_stream(device)
-    kwargs = dict(device=wdev, stream=stream, record_tape=False)
-    if adj_inputs is not None:
-        kwargs.update(adjoint=True, adj_inputs=list(adj_inputs))
-
     threads = 1
-    if device.type == "cpu" and start_index is not None:
+    if device.type == "cpu" and (split is not None or start_index is not None):
         threads = max(1, min(get_num_threads(), n // MIN_ELEMENTS_PER_THREAD))
     if threads == 1:
-        wp.launch(kernel, dim=n, inputs=list(inputs), **kwargs)
+        cmd = _command(kernel, args, adj_args, wdev, 0)
+        cmd.bind(args, adj_args, dim)
+        cmd.launch(warp_stream(device))
         return
 
     step = math.ceil(n / threads)
-    jobs = []
-    for s in range(0, n, step):
-        args = list(inputs)
-        args[start_index] = s
-        jobs.append((min(step, n - s), args))
+    cmds = []
+    for slot, s in enumerate(range(0, n, step)):
+        m = min(step, n - s)
+        chunk = [_slice(a, k, s, m) for a, k in zip(args, split)] if split is not None else list(args)
+        if start_index is not None:
+            chunk[start_index] = s
+        adj_chunk = None
+        if adj_args is not None:
+            adj_chunk = [_slice(a, k, s, m) for a, k in zip(adj_args, adj_split)] if adj_split else adj_args
+        cmd = _command(kernel, chunk, adj_chunk, wdev, slot)
+        cmd.bind(chunk, adj_chunk, m)
+        cmds.append(cmd)
     pool = _thread_pool(threads)
-    futures = [pool.submit(wp.launch, kernel, dim=m, inputs=a, **kwargs) for m, a in jobs[1:]]
-    wp.launch(kernel, dim=jobs[0][0], inputs=jobs[0][1], **kwargs)  # this thread takes a slice too
+    futures = [pool.submit(c.launch) for c in cmds[1:]]
+    cmds[0].launch()  # this thread takes a slice too
     for f in futures:
         f.result()
+
+
+# -------------------------------------------------------------------------------------------
+# Skipping the dispatcher for plain eager calls
+# -------------------------------------------------------------------------------------------
+
+
+def eager_fast_path(*tensors: torch.Tensor) -> bool:
+    """True when a call can run its implementation directly instead of through the torch
+    custom op: no autograd needed, no tracing/compiling, no functorch transform or dispatch or
+    function mode active, plain tensors on a real device. The custom op's dispatch alone costs
+    ~10 us, as much as the whole 64-point rotation; everything else still goes through it."""
+    if torch.compiler.is_compiling():  # first: Dynamo folds it, and cannot trace the rest
+        return False
+    grad = torch.is_grad_enabled()
+    for t in tensors:
+        if type(t) is not torch.Tensor or (grad and t.requires_grad) or t.is_meta:
+            return False
+    return not (
+        torch._C._are_functorch_transforms_active()
+        or torch._C._len_torch_dispatch_stack()
+        or torch._C._is_torch_function_mode_enabled()
+    )
