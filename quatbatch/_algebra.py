@@ -9,7 +9,7 @@ from __future__ import annotations
 import torch
 
 from . import _checks
-from ._ops import OPS
+from ._autograd import call
 
 
 def _quat(name: str, q) -> torch.Tensor:
@@ -40,7 +40,7 @@ def multiply(p: torch.Tensor, q: torch.Tensor) -> torch.Tensor:
     p, q = _quat("p", p), _quat("q", q)
     _checks.same_dtype_device([("p", p), ("q", q)])
     _checks.broadcast([("p", p.shape[:-1]), ("q", q.shape[:-1])])
-    return OPS["multiply"](p, q)
+    return call("multiply", p, q)
 
 
 def conjugate(q: torch.Tensor) -> torch.Tensor:
@@ -52,7 +52,7 @@ def conjugate(q: torch.Tensor) -> torch.Tensor:
     Returns:
         ``(..., 4)`` tensor.
     """
-    return OPS["conjugate"](_quat("q", q))
+    return call("conjugate", _quat("q", q))
 
 
 def norm_squared(q: torch.Tensor) -> torch.Tensor:
@@ -64,7 +64,7 @@ def norm_squared(q: torch.Tensor) -> torch.Tensor:
     Returns:
         ``(...)`` tensor (the last dimension reduced).
     """
-    return OPS["norm_squared"](_quat("q", q))
+    return call("norm_squared", _quat("q", q))
 
 
 def norm(q: torch.Tensor) -> torch.Tensor:
@@ -76,7 +76,7 @@ def norm(q: torch.Tensor) -> torch.Tensor:
     Returns:
         ``(...)`` tensor.
     """
-    return OPS["norm"](_quat("q", q))
+    return call("norm", _quat("q", q))
 
 
 def inverse(q: torch.Tensor) -> torch.Tensor:
@@ -88,7 +88,7 @@ def inverse(q: torch.Tensor) -> torch.Tensor:
     Returns:
         ``(..., 4)`` tensor; NaN in the rows where ``q`` is zero.
     """
-    return OPS["inverse"](_quat("q", q))
+    return call("inverse", _quat("q", q))
 
 
 def normalize(q: torch.Tensor) -> torch.Tensor:
@@ -100,4 +100,4 @@ def normalize(q: torch.Tensor) -> torch.Tensor:
     Returns:
         ``(..., 4)`` tensor; NaN in the rows where ``q`` is zero.
     """
-    return OPS["normalize"](_quat("q", q))
+    return call("normalize", _quat("q", q))

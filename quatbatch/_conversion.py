@@ -9,7 +9,7 @@ from __future__ import annotations
 import torch
 
 from . import _checks
-from ._ops import OPS
+from ._autograd import call
 
 
 def from_axis_angle(axis: torch.Tensor, angle) -> torch.Tensor:
@@ -33,7 +33,7 @@ def from_axis_angle(axis: torch.Tensor, angle) -> torch.Tensor:
     angle = _checks.scalar_tensor("angle", angle, axis)
     _checks.same_dtype_device([("axis", axis), ("angle", angle)])
     _checks.broadcast([("axis", axis.shape[:-1]), ("angle", angle.shape)])
-    return OPS["from_axis_angle"](axis, angle)
+    return call("from_axis_angle", axis, angle)
 
 
 def to_axis_angle(q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -49,7 +49,7 @@ def to_axis_angle(q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     Returns:
         ``(axis, angle)``: ``(..., 3)`` and ``(...)`` tensors; NaN in rows where ``q`` is zero.
     """
-    return OPS["to_axis_angle"](_checks.tensor("q", q, (4,)))
+    return call("to_axis_angle", _checks.tensor("q", q, (4,)))
 
 
 def to_matrix(q: torch.Tensor, *, assume_unit: bool = False) -> torch.Tensor:
@@ -72,7 +72,7 @@ def to_matrix(q: torch.Tensor, *, assume_unit: bool = False) -> torch.Tensor:
         ``(..., 3, 3)`` tensor; NaN in rows where ``q`` is zero (unless ``assume_unit``).
     """
     q = _checks.tensor("q", q, (4,))
-    return OPS["to_matrix_unit" if _checks.flag("assume_unit", assume_unit) else "to_matrix"](q)
+    return call("to_matrix_unit" if _checks.flag("assume_unit", assume_unit) else "to_matrix", q)
 
 
 def from_matrix(matrix: torch.Tensor) -> torch.Tensor:
@@ -86,7 +86,7 @@ def from_matrix(matrix: torch.Tensor) -> torch.Tensor:
     Returns:
         ``(..., 4)`` tensor, scalar first ``(w, x, y, z)``.
     """
-    return OPS["from_matrix"](_checks.tensor("matrix", matrix, (3, 3)))
+    return call("from_matrix", _checks.tensor("matrix", matrix, (3, 3)))
 
 
 def from_euler_zxz(phi, theta, psi) -> torch.Tensor:
@@ -112,7 +112,7 @@ def from_euler_zxz(phi, theta, psi) -> torch.Tensor:
     angles = [(n, _checks.scalar_tensor(n, a, like)) for n, a in (("phi", phi), ("theta", theta), ("psi", psi))]
     _checks.same_dtype_device(angles)
     _checks.broadcast([(n, a.shape) for n, a in angles])
-    return OPS["from_euler_zxz"](*(a for _, a in angles))
+    return call("from_euler_zxz", *(a for _, a in angles))
 
 
 def to_euler_zxz(q: torch.Tensor) -> torch.Tensor:
@@ -127,7 +127,7 @@ def to_euler_zxz(q: torch.Tensor) -> torch.Tensor:
     Returns:
         ``(..., 3)`` tensor of ``(phi, theta, psi)``; NaN in rows where ``q`` is zero.
     """
-    return OPS["to_euler_zxz"](_checks.tensor("q", q, (4,)))
+    return call("to_euler_zxz", _checks.tensor("q", q, (4,)))
 
 
 def wxyz_to_xyzw(q: torch.Tensor) -> torch.Tensor:

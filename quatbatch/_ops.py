@@ -91,6 +91,52 @@ def _unit_inner(t: torch.Tensor, kind: str) -> torch.Tensor:
     return t
 
 
+def fold_vmap_rule(op, kinds, grads_of=None, optional_grads=False):
+    """A ``register_vmap`` rule that folds the vmapped dimension into the leading batch dimensions,
+    which every quatbatch op broadcasts over: one launch for the whole vmapped batch.
+
+    ``kinds`` gives the element kind of each tensor argument (a tuple, or a function of the
+    arguments when it depends on a constant such as the rotation form); other arguments pass
+    through. Batched arguments move their vmapped dimension to the front and gain singleton
+    dimensions after it, so that every argument's batch dimensions align from the right under it.
+    For a backward op (``grads_of[i]`` = the input whose gradient output i is), unbatched inputs are
+    expanded (stride 0) to the vmapped size, so that their gradients come out per vmapped entry,
+    and each gradient is reshaped back to its input's own shape (``optional_grads``: the op
+    returns an empty 1-D placeholder for a gradient not asked for).
+    """
+
+    def rule(info, in_dims, *args):
+        ks = kinds(args) if callable(kinds) else kinds
+        size = info.batch_size
+        logical = []
+        for a, d, k in zip(args, in_dims, ks):
+            shape = tuple(a.shape[:d]) + tuple(a.shape[d + 1 :]) if d is not None else tuple(a.shape)
+            logical.append(shape[: len(shape) - len(KIND_SHAPE[k])])
+        rank = max(len(b) for b in logical)
+        folded = list(args)
+        for i, (a, d, k, b) in enumerate(zip(args, in_dims, ks, logical)):
+            x = a.movedim(d, 0) if d is not None else a.unsqueeze(0)
+            x = x.reshape((x.shape[0],) + (1,) * (rank - len(b)) + tuple(x.shape[1:]))
+            if d is None and grads_of is not None:
+                x = x.expand((size,) + tuple(x.shape[1:]))
+            folded[i] = x
+        out = op(*folded)
+        if grads_of is None:
+            return out, (0 if isinstance(out, torch.Tensor) else (0,) * len(out))
+        outs = (out,) if isinstance(out, torch.Tensor) else tuple(out)
+        results, dims = [], []
+        for o, src in zip(outs, grads_of):
+            if optional_grads and o.numel() == 0 and o.dim() == 1:  # a gradient not asked for
+                results.append(o)
+                dims.append(None)
+                continue
+            results.append(o.reshape((size,) + tuple(logical[src]) + KIND_SHAPE[ks[src]]))
+            dims.append(0)
+        return (results[0], dims[0]) if isinstance(out, torch.Tensor) else (tuple(results), tuple(dims))
+
+    return rule
+
+
 # -------------------------------------------------------------------------------------------
 # Elementwise ops
 # -------------------------------------------------------------------------------------------
@@ -212,7 +258,9 @@ def _define_elementwise(spec: Elementwise):
         return tuple(r if need else None for r, need in zip(res, ctx.needs_input_grad))
 
     op.register_autograd(backward, setup_context=setup_context)
-    return op
+    op.register_vmap(fold_vmap_rule(op, spec.in_kinds))
+    op_backward.register_vmap(fold_vmap_rule(op_backward, spec.in_kinds + spec.out_kinds, grads_of=list(range(n_in))))
+    return op, op_backward
 
 
 ELEMENTWISE = [
@@ -232,7 +280,9 @@ ELEMENTWISE = [
     Elementwise("rotate_axis_angle", rotation.rotate_axis_angle, (VEC3, SCALAR, VEC3), (VEC3,)),
 ]
 SPECS = {spec.name: spec for spec in ELEMENTWISE}
-OPS = {spec.name: _define_elementwise(spec) for spec in ELEMENTWISE}
+_DEFINED = {spec.name: _define_elementwise(spec) for spec in ELEMENTWISE}
+OPS = {name: pair[0] for name, pair in _DEFINED.items()}
+BACKWARD_OPS = {name: pair[1] for name, pair in _DEFINED.items()}
 
 
 # -------------------------------------------------------------------------------------------
@@ -423,3 +473,15 @@ def _rotate_backward(ctx, grad):
 
 
 rotate_points.register_autograd(_rotate_backward, setup_context=_rotate_setup_context)
+
+
+# tensor kinds from the form argument: (op, points, form, ...) and (op, points, grad, form, ...)
+rotate_points.register_vmap(fold_vmap_rule(rotate_points, lambda args: [FORMS[args[2]].operator, VEC3]))
+rotate_points_backward.register_vmap(
+    fold_vmap_rule(
+        rotate_points_backward,
+        lambda args: [FORMS[args[3]].operator, VEC3, VEC3],
+        grads_of=[0, 1],
+        optional_grads=True,
+    )
+)

@@ -11,8 +11,8 @@ from __future__ import annotations
 import torch
 
 from . import _checks
-from ._ops import OPS, _form_name, rotate_forward, rotate_points
-from ._runtime import eager_fast_path
+from ._autograd import call
+from ._ops import _form_name
 
 #: the method the CPU benchmark measures fastest (benchmarks/results/cpu-report.md)
 DEFAULT_METHOD = "rodrigues"
@@ -62,9 +62,7 @@ def rotate(
         tensor([0., 1., 0.])
     """
     q, points, form = _rotation_inputs(q, points, method, assume_unit)
-    if eager_fast_path(q, points):
-        return rotate_forward(q, points, form, False)
-    return rotate_points(q, points, form, False)
+    return call("rotate", q, points, consts=(form, False))
 
 
 def rotate_frame(
@@ -88,9 +86,7 @@ def rotate_frame(
         ValueError, TypeError: as :func:`rotate`.
     """
     q, points, form = _rotation_inputs(q, points, method, assume_unit)
-    if eager_fast_path(q, points):
-        return rotate_forward(q, points, form, True)
-    return rotate_points(q, points, form, True)
+    return call("rotate", q, points, consts=(form, True))
 
 
 def apply_matrix(matrix: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
@@ -111,7 +107,7 @@ def apply_matrix(matrix: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
     points = _checks.tensor("points", points, (3,))
     _checks.same_dtype_device([("matrix", matrix), ("points", points)])
     _checks.broadcast([("matrix", matrix.shape[:-2]), ("points", points.shape[:-1])])
-    return rotate_points(matrix, points, "apply_matrix", False)
+    return call("rotate", matrix, points, consts=("apply_matrix", False))
 
 
 def rotate_axis_angle(axis: torch.Tensor, angle, points: torch.Tensor) -> torch.Tensor:
@@ -135,4 +131,4 @@ def rotate_axis_angle(axis: torch.Tensor, angle, points: torch.Tensor) -> torch.
     points = _checks.tensor("points", points, (3,))
     _checks.same_dtype_device([("axis", axis), ("angle", angle), ("points", points)])
     _checks.broadcast([("axis", axis.shape[:-1]), ("angle", angle.shape), ("points", points.shape[:-1])])
-    return OPS["rotate_axis_angle"](axis, angle, points)
+    return call("rotate_axis_angle", axis, angle, points)
