@@ -20,8 +20,8 @@ The Function below calls the same forward and backward custom ops, and adds:
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import torch
 
@@ -117,7 +117,7 @@ def _jvp(spec: Differentiable, ctx, tangents, consts):
                 grads.append(onehot.reshape(KIND_SHAPE[kk]).expand(tuple(batch) + KIND_SHAPE[kk]))
             rows = spec.vjp(expanded, grads, consts, needs)
             total = ins[0].new_zeros(batch)
-            for row, tan, k in zip(rows, tans, kinds):
+            for row, tan in zip(rows, tans):
                 if tan is not None:
                     total = total + (row * tan).reshape(tuple(batch) + (-1,)).sum(-1)
             components.append(total)

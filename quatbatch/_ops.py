@@ -114,7 +114,7 @@ def fold_vmap_rule(op, kinds, grads_of=None, optional_grads=False):
             logical.append(shape[: len(shape) - len(KIND_SHAPE[k])])
         rank = max(len(b) for b in logical)
         folded = list(args)
-        for i, (a, d, k, b) in enumerate(zip(args, in_dims, ks, logical)):
+        for i, (a, d, b) in enumerate(zip(args, in_dims, logical)):
             x = a.movedim(d, 0) if d is not None else a.unsqueeze(0)
             x = x.reshape((x.shape[0],) + (1,) * (rank - len(b)) + tuple(x.shape[1:]))
             if d is None and grads_of is not None:
