@@ -1,0 +1,102 @@
+"""The Warp kernels the benchmark needs itself (Warp kernels must live in a real file).
+
+* ``warp_quat_rotate``: the plain Warp kernel a user would write first, Warp's built-in
+  ``wp.quat_rotate`` once per point on ``wp.quat`` / ``wp.vec3`` arrays. Warp's quaternions are
+  ``(x, y, z, w)`` and ``quat_rotate`` assumes a unit quaternion; the benchmark converts the
+  inputs once, outside the timed region.
+* ``quaternion_chain`` / ``matrix_chain``: the drift experiment. One chain per thread composes
+  the same small rotation ``steps`` times, by the library's ``hamilton_product`` or by Warp's
+  3x3 matrix product, optionally renormalising after every step (``quaternion.normalize`` of the
+  library; Gram-Schmidt on the rows for matrices, written here: the library has no matrix
+  orthonormalisation), and records the running product at each checkpoint.
+
+All kernels are generic over float32 / float64 with explicit overloads, so the module compiles
+once.
+"""
+
+from typing import Any
+
+import warp as wp
+
+from quatbatch.kernels.quaternion import hamilton_product, normalize
+
+_VEC3 = {wp.float32: wp.vec3f, wp.float64: wp.vec3d}
+_VEC4 = {wp.float32: wp.types.vector(4, wp.float32), wp.float64: wp.types.vector(4, wp.float64)}
+_QUAT = {wp.float32: wp.quatf, wp.float64: wp.quatd}
+_MAT33 = {wp.float32: wp.mat33f, wp.float64: wp.mat33d}
+
+
+@wp.kernel(enable_backward=False)
+def warp_quat_rotate(q: wp.array(dtype=Any), v: wp.array(dtype=Any), out: wp.array(dtype=Any)):
+    i = wp.tid()
+    out[i] = wp.quat_rotate(q[i], v[i])
+
+
+@wp.func
+def orthonormalize(m: Any):
+    """The nearest-by-Gram-Schmidt rotation to ``m``: normalise row 0, remove its component from
+    row 1 and normalise, row 2 = row 0 x row 1 (the renormalisation graphics engines use)."""
+    r0 = wp.normalize(wp.vector(m[0, 0], m[0, 1], m[0, 2]))
+    r1 = wp.vector(m[1, 0], m[1, 1], m[1, 2])
+    r1 = wp.normalize(r1 - wp.dot(r0, r1) * r0)
+    r2 = wp.cross(r0, r1)
+    return wp.matrix(r0[0], r0[1], r0[2], r1[0], r1[1], r1[2], r2[0], r2[1], r2[2], shape=(3, 3))
+
+
+@wp.kernel(enable_backward=False)
+def quaternion_chain(
+    step: wp.array(dtype=Any),
+    steps_between: wp.array(dtype=int),
+    renormalize: int,
+    out: wp.array2d(dtype=Any),
+):
+    """out[chain, k] = step^(checkpoint k) by repeated left products (q <- step q)."""
+    c = wp.tid()
+    dq = step[c]
+    one = type(dq[0])(1.0)
+    zero = type(dq[0])(0.0)
+    q = wp.vector(one, zero, zero, zero)  # the identity, in the step's scalar type
+    for k in range(steps_between.shape[0]):
+        for _s in range(steps_between[k]):
+            q = hamilton_product(dq, q)
+            if renormalize != 0:
+                q = normalize(q)
+        out[c, k] = q
+
+
+@wp.kernel(enable_backward=False)
+def matrix_chain(
+    step: wp.array(dtype=Any),
+    steps_between: wp.array(dtype=int),
+    renormalize: int,
+    out: wp.array2d(dtype=Any),
+):
+    """out[chain, k] = step^(checkpoint k) by repeated left matrix products (R <- step R)."""
+    c = wp.tid()
+    dr = step[c]
+    one = type(dr[0, 0])(1.0)
+    zero = type(dr[0, 0])(0.0)
+    r = wp.matrix(one, zero, zero, zero, one, zero, zero, zero, one, shape=(3, 3))
+    for k in range(steps_between.shape[0]):
+        for _s in range(steps_between[k]):
+            r = dr @ r
+            if renormalize != 0:
+                r = orthonormalize(r)
+        out[c, k] = r
+
+
+for _scalar in (wp.float32, wp.float64):
+    wp.overload(
+        warp_quat_rotate,
+        [wp.array(dtype=_QUAT[_scalar]), wp.array(dtype=_VEC3[_scalar]), wp.array(dtype=_VEC3[_scalar])],
+    )
+    wp.overload(
+        quaternion_chain,
+        [wp.array(dtype=_VEC4[_scalar]), wp.array(dtype=int), int, wp.array2d(dtype=_VEC4[_scalar])],
+    )
+    wp.overload(
+        matrix_chain,
+        [wp.array(dtype=_MAT33[_scalar]), wp.array(dtype=int), int, wp.array2d(dtype=_MAT33[_scalar])],
+    )
+
+VEC3, VEC4, QUAT, MAT33 = _VEC3, _VEC4, _QUAT, _MAT33
