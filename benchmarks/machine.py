@@ -1,0 +1,175 @@
+"""What a run ran on: CPU (or card), caches, memory, versions, threads, and the commit measured."""
+
+from __future__ import annotations
+
+import datetime
+import os
+import platform
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import torch
+import warp as wp
+
+import quatbatch as qb
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+def _read(path: str) -> str | None:
+    try:
+        return Path(path).read_text().strip()
+    except OSError:
+        return None
+
+
+def cpu_model() -> str:
+    """The CPU's model name (from /proc/cpuinfo; the platform's answer elsewhere)."""
+    text = _read("/proc/cpuinfo") or ""
+    for line in text.splitlines():
+        if line.lower().startswith("model name"):
+            return line.split(":", 1)[1].strip()
+    return platform.processor() or platform.machine()
+
+
+def _parse_size(text: str) -> int:
+    """'48K' / '2048K' / '300M' (sysfs cache sizes) -> bytes."""
+    text = text.strip().upper()
+    scale = {"K": 1 << 10, "M": 1 << 20, "G": 1 << 30}.get(text[-1:], 1)
+    return int(float(text.rstrip("KMG")) * scale)
+
+
+def cpu_caches() -> list[dict]:
+    """The data/unified caches of CPU 0 from sysfs: level, size in bytes, CPUs sharing it, and
+    the total over the distinct instances of that level (2 cores x 2 MB L2 = 4 MB)."""
+    base = Path("/sys/devices/system/cpu/cpu0/cache")
+    caches = []
+    if not base.is_dir():
+        return caches
+    for index in sorted(base.glob("index*")):
+        kind = _read(str(index / "type"))
+        if kind not in ("Data", "Unified"):
+            continue
+        level = int(_read(str(index / "level")) or 0)
+        size = _parse_size(_read(str(index / "size")) or "0")
+        shared = _read(str(index / "shared_cpu_list")) or "0"
+        sharing = _count_cpus(shared)
+        cpus = os.cpu_count() or 1
+        caches.append(
+            {
+                "level": level,
+                "size_bytes": size,
+                "shared_by_cpus": sharing,
+                "total_bytes": size * max(1, cpus // sharing),
+            }
+        )
+    return caches
+
+
+def _count_cpus(cpu_list: str) -> int:
+    n = 0
+    for part in cpu_list.split(","):
+        if "-" in part:
+            a, b = part.split("-")
+            n += int(b) - int(a) + 1
+        elif part.strip():
+            n += 1
+    return max(1, n)
+
+
+def memory_bytes() -> int | None:
+    for line in (_read("/proc/meminfo") or "").splitlines():
+        if line.startswith("MemTotal:"):
+            return int(line.split()[1]) * 1024
+    return None
+
+
+def git_state() -> dict:
+    """The commit measured and whether the tree differed from it (untracked files ignored)."""
+
+    def git(*args):
+        return subprocess.run(["git", *args], cwd=REPO, capture_output=True, text=True, timeout=10)
+
+    try:
+        head = git("rev-parse", "HEAD")
+        if head.returncode != 0:
+            return {"commit": None, "dirty": None, "branch": None}
+        status = git("status", "--porcelain", "--untracked-files=no")
+        branch = git("rev-parse", "--abbrev-ref", "HEAD")
+        return {
+            "commit": head.stdout.strip(),
+            "dirty": bool(status.stdout.strip()),
+            "branch": branch.stdout.strip() or None,
+        }
+    except (OSError, subprocess.SubprocessError):
+        return {"commit": None, "dirty": None, "branch": None}
+
+
+def _version(module: str) -> str | None:
+    try:
+        return __import__(module).__version__
+    except Exception:  # an optional peer that is absent or broken: report it as missing
+        return None
+
+
+def cuda_device(device: torch.device) -> dict:
+    """The card's name, memory, L2 size and compute capability."""
+    p = torch.cuda.get_device_properties(device)
+    return {
+        "name": p.name,
+        "memory_bytes": int(p.total_memory),
+        "l2_bytes": int(getattr(p, "L2_cache_size", 0)) or None,
+        "multiprocessors": int(p.multi_processor_count),
+        "capability": f"{p.major}.{p.minor}",
+        "cuda_runtime": torch.version.cuda,
+    }
+
+
+def describe(device: torch.device) -> dict:
+    """Everything the report's "Machine" section prints."""
+    try:
+        load = list(os.getloadavg())
+    except OSError:
+        load = None
+    info = {
+        "date_utc": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+        "hostname": platform.node(),
+        "os": f"{platform.system()} {platform.release()}",
+        "python": platform.python_version(),
+        "cpu_model": cpu_model(),
+        "logical_cpus": os.cpu_count(),
+        "usable_cpus": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count(),
+        "caches": cpu_caches(),
+        "memory_bytes": memory_bytes(),
+        "torch_threads": torch.get_num_threads(),
+        "quatbatch_threads": qb.get_num_threads(),
+        "load_average_start": load,
+        "versions": {
+            "quatbatch": qb.__version__,
+            "torch": torch.__version__,
+            "warp": wp.config.version,
+            "numpy": np.__version__,
+            "scipy": _version("scipy"),
+            "roma": _version("roma"),
+            "matplotlib": _version("matplotlib"),
+        },
+        # glibc's allocator returns big freed blocks to the OS, so every large output costs page
+        # faults unless these are set: a run's numbers depend on them
+        "malloc_env": {k: v for k, v in os.environ.items() if k.startswith(("MALLOC_", "GLIBC_TUNABLES"))},
+        "argv": sys.argv[1:],
+        "git": git_state(),
+        "device": str(device),
+        "cuda": cuda_device(device) if device.type == "cuda" else None,
+    }
+    return info
+
+
+def cache_level_of(working_set_bytes: int, caches: list[dict]) -> str:
+    """The smallest cache level (by its total over instances) that holds ``working_set_bytes``,
+    or ``"DRAM"``."""
+    for c in sorted(caches, key=lambda c: c["level"]):
+        if c["level"] >= 2 and working_set_bytes <= c["total_bytes"]:
+            return f"L{c['level']}"
+    return "DRAM"

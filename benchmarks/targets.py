@@ -1,0 +1,214 @@
+"""The issue's speed targets, evaluated on one run's measurements.
+
+Each target is a ratio of two medians measured in the same run (absolute times mean little on
+a shared machine), compared with a threshold. They are evaluated in float32 at
+``Config.reference_n`` (4e6); a run without that size (``--quick``, ``--sizes``) evaluates them at
+its largest size and marks them indicative. A target whose inputs were not measured (``--only``)
+shows ``passed: None``.
+
+Readings of the issue's wording, stated once here and in the report:
+
+* "the fastest method": the fastest of ``sandwich``, ``rodrigues``, ``matrix`` with the default
+  ``assume_unit=False`` (the normalising forms every user gets);
+* "at least 10x faster than roma": against roma's cheapest call (``is_normalized=True``), for
+  each of the six method x ``assume_unit`` variants, so the slowest variant decides;
+* "one shared quaternion ... at least as fast as points @ R.T": the fastest method, q of shape (4,);
+* "forward plus backward within 4x of the forward": the worst of the three methods;
+* "a call on 64 points well under a pure-torch implementation's": at most half the time of the
+  faster plain-torch re-implementation (Isaac-Lab-style or pytorch3d-style).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import quatbatch as qb
+
+from .cases import METHODS
+
+PURE_TORCH = ("peer/isaaclab-style", "peer/pytorch3d-style")
+
+
+class Lookup:
+    """Medians by (suite, case, n, dtype)."""
+
+    def __init__(self, results: Sequence[dict]):
+        self._t = {(r["suite"], r["case"], r["n"], r["dtype"]): r for r in results}
+
+    def row(self, case: str, n: int, dtype: str = "float32", suite: str = "sweep") -> dict | None:
+        return self._t.get((suite, case, n, dtype))
+
+    def time(self, case: str, n: int, dtype: str = "float32", suite: str = "sweep") -> float | None:
+        r = self.row(case, n, dtype, suite)
+        return r["time_s"]["median"] if r else None
+
+    def efficiency(self, case: str, n: int, dtype: str = "float32", suite: str = "sweep") -> float | None:
+        r = self.row(case, n, dtype, suite)
+        return r.get("efficiency") if r else None
+
+
+def evaluation_size(sizes: Sequence[int], reference_n: int) -> tuple[int | None, bool]:
+    """(the N targets are evaluated at, whether it is the reference size)."""
+    if reference_n in sizes:
+        return reference_n, True
+    return (max(sizes), False) if sizes else (None, False)
+
+
+def _fastest(look: Lookup, names: Sequence[str], n: int) -> tuple[str | None, float | None]:
+    timed = [(look.time(c, n), c) for c in names]
+    timed = [(t, c) for t, c in timed if t is not None]
+    if not timed:
+        return None, None
+    t, c = min(timed)
+    return c, t
+
+
+def _row(tid, description, value, op, threshold, detail, n, aim=None):
+    if value is None or threshold is None:
+        passed = None
+    elif op == ">=":
+        passed = bool(value >= threshold)
+    else:
+        passed = bool(value <= threshold)
+    return {
+        "id": tid,
+        "description": description,
+        "value": value,
+        "op": op,
+        "threshold": threshold,
+        "aim": aim,
+        "passed": passed,
+        "detail": detail,
+        "n": n,
+    }
+
+
+def evaluate(results: Sequence[dict], sizes: Sequence[int], latency_sizes: Sequence[int], reference_n: int) -> dict:
+    """The pass/fail table, as ``{"n", "at_reference", "rows"}``."""
+    look = Lookup(results)
+    n, at_reference = evaluation_size(sizes, reference_n)
+    rows = []
+    forms = [f"rotate/{m}" for m in METHODS]
+    variants = forms + [f + "+unit" for f in forms]
+
+    best, t_best = _fastest(look, forms, n)
+    eff = look.efficiency(best, n) if best else None
+    rows.append(
+        _row(
+            "fastest_efficiency",
+            "fastest qb.rotate method: efficiency (floor / time)",
+            eff,
+            ">=",
+            0.6,
+            f"{best} (per-point quaternions, float32)" if best else "not measured",
+            n,
+            aim=0.8,
+        )
+    )
+
+    t_warp = look.time("peer/warp-quat_rotate", n)
+    rows.append(
+        _row(
+            "vs_warp_builtin",
+            "fastest method vs a plain Warp kernel calling wp.quat_rotate: speed-up",
+            t_warp / t_best if t_warp and t_best else None,
+            ">=",
+            2.0,
+            f"{best} vs peer/warp-quat_rotate" if best else "not measured",
+            n,
+        )
+    )
+
+    t_roma = look.time("peer/roma", n)
+    speedups = [(t_roma / look.time(v, n), v) for v in variants if t_roma and look.time(v, n)]
+    worst = min(speedups) if speedups else (None, None)
+    rows.append(
+        _row(
+            "vs_roma",
+            "every method, with and without assume_unit, vs roma.quat_action: smallest speed-up",
+            worst[0] if len(speedups) == len(variants) else None,
+            ">=",
+            10.0,
+            f"slowest variant: {worst[1]}" if worst[1] else "not measured",
+            n,
+        )
+    )
+
+    shared_best, t_shared = _fastest(look, [f"shared/{m}" for m in METHODS], n)
+    t_mm = look.time("shared-peer/points@R.T", n)
+    shared_eff = look.efficiency(shared_best, n) if shared_best else None
+    rows.append(
+        _row(
+            "shared_vs_matmul",
+            "one shared quaternion vs torch points @ R.T: speed-up",
+            t_mm / t_shared if t_mm and t_shared else None,
+            ">=",
+            1.0,
+            f"{shared_best}, efficiency {shared_eff:.2f} (aim 0.8)" if shared_eff is not None else "not measured",
+            n,
+        )
+    )
+
+    ratios = []
+    for m in METHODS:
+        fwd, both = look.time(f"rotate/{m}", n), look.time(f"grad/{m}", n)
+        if fwd and both:
+            ratios.append((both / fwd, m))
+    worst_grad = max(ratios) if ratios else (None, None)
+    rows.append(
+        _row(
+            "backward_ratio",
+            "forward + backward / forward (worst method)",
+            worst_grad[0] if len(ratios) == len(METHODS) else None,
+            "<=",
+            4.0,
+            f"worst: {worst_grad[1]}; " + ", ".join(f"{m} {r:.2f}" for r, m in sorted(ratios, key=lambda x: x[1]))
+            if ratios
+            else "not measured",
+            n,
+        )
+    )
+
+    small = 64 if 64 in latency_sizes else (min(latency_sizes) if latency_sizes else None)
+    default = f"rotate/{qb.DEFAULT_METHOD}"
+    t_qb = look.time(default, small, suite="latency") if small else None
+    torch_name, t_torch = _fastest_latency(look, small)
+    rows.append(
+        _row(
+            "small_batch",
+            f"qb.rotate on {small} points vs plain torch: time ratio",
+            t_qb / t_torch if t_qb and t_torch else None,
+            "<=",
+            0.5,
+            f"{default} {t_qb * 1e6:.1f} us vs {torch_name} {t_torch * 1e6:.1f} us per call"
+            if t_qb and t_torch
+            else "not measured",
+            small,
+        )
+    )
+
+    t1 = look.time(f"threads/{qb.DEFAULT_METHOD}@1", n)
+    tn = look.time(default, n)
+    rows.append(
+        _row(
+            "threads",
+            f"1 thread / {qb.get_num_threads()} threads: time ratio (information: the issue asks for the figure)",
+            t1 / tn if t1 and tn else None,
+            ">=",
+            None,
+            f"{default}",
+            n,
+        )
+    )
+    return {"n": n, "at_reference": at_reference, "rows": rows}
+
+
+def _fastest_latency(look: Lookup, n: int | None) -> tuple[str | None, float | None]:
+    if n is None:
+        return None, None
+    timed = [(look.time(c, n, suite="latency"), c) for c in PURE_TORCH]
+    timed = [(t, c) for t, c in timed if t]
+    if not timed:
+        return None, None
+    t, c = min(timed)
+    return c, t
