@@ -6,6 +6,7 @@ Examples::
     python -m benchmarks --quick              # seconds: tiny sizes, few repeats (what CI runs)
     python -m benchmarks --sizes 1e4,1e6 --dtype float32 --only 'rotate/*,peer/roma'
     python -m benchmarks --device cuda        # on a card: CUDA events, N from 1e4 to 1e8
+    python -m benchmarks --render benchmarks/results/cpu-results.json   # re-write report and plots
 """
 
 from __future__ import annotations
@@ -31,6 +32,12 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--repeats", type=int, help="samples per case and size (default: 9 on the CPU, 25 on CUDA)")
     p.add_argument("--only", type=str, help="comma-separated glob patterns of case names, e.g. 'rotate/*,peer/*'")
     p.add_argument("--list", action="store_true", help="list the cases and exit")
+    p.add_argument(
+        "--render",
+        type=Path,
+        metavar="JSON",
+        help="measure nothing: re-write the report and plots of a saved <cpu|gpu>-results.json (into --out, default its folder)",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     return p
@@ -43,6 +50,15 @@ def main(argv: list[str] | None = None) -> int:
     if args.list:
         for c in cases.select(args.device):
             print(f"{c.name:32s} {c.group:12s} {c.tier:5s} {c.label}")
+        return 0
+    if args.render:
+        import json
+
+        from . import report
+
+        doc = json.loads(args.render.read_text())
+        for path in report.write(doc, args.out or args.render.parent, make_plots=not args.no_plots):
+            print(path)
         return 0
     config = defaults(args.device, args.quick)
     changes = {}

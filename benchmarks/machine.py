@@ -7,6 +7,7 @@ import os
 import platform
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -164,6 +165,30 @@ def describe(device: torch.device) -> dict:
         "cuda": cuda_device(device) if device.type == "cuda" else None,
     }
     return info
+
+
+def cpu_snapshot() -> tuple[float, float, float]:
+    """(CPU seconds all CPUs spent busy, including a VM's stolen time; this process's CPU seconds,
+    all its threads; wall seconds). Two snapshots give the load other processes put on the machine
+    in between: what makes a shared machine's timings noisy."""
+    busy = float("nan")
+    try:
+        with open("/proc/stat") as f:
+            values = [int(x) for x in f.readline().split()[1:9]]
+        user, nice, system, _idle, _iowait, irq, softirq, steal = (values + [0] * 8)[:8]
+        busy = (user + nice + system + irq + softirq + steal) / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError):
+        pass
+    t = os.times()
+    return busy, t.user + t.system, time.perf_counter()
+
+
+def other_load(before: tuple[float, float, float], after: tuple[float, float, float]) -> float | None:
+    """CPUs kept busy by other processes between two snapshots, on average (None if unknown)."""
+    busy, own, wall = (b - a for a, b in zip(before, after))
+    if not (busy == busy) or wall <= 0:  # NaN: no /proc/stat here
+        return None
+    return max(0.0, (busy - own) / wall)
 
 
 def cache_level_of(working_set_bytes: int, caches: list[dict]) -> str:

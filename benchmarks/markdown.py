@@ -98,6 +98,15 @@ def _status(d: _Doc) -> list[str]:
         f"> {kind} of `python -m benchmarks`, commit `{commit}`, {m['date_utc']}, {doc['duration_s']:.0f} s.",
         "",
     ]
+    busy = m.get("other_cpu_load")
+    cpus = m.get("usable_cpus") or 1
+    if busy is not None and busy > 0.25 * cpus:
+        lines += [
+            f"**The machine was busy during this run**: other processes kept {busy:.2f} of its {cpus} CPUs busy on "
+            "average. Contention slows torch's multi-threaded ops (the floor's copy, the torch-based peers) most, "
+            "so read efficiencies and ratios beside the 'spread' column and the per-size 'other load' rows.",
+            "",
+        ]
     if not cfg["is_default"]:
         lines += [
             "Sizes or repeats differ from the default: the figures below are indicative, and the targets are "
@@ -179,12 +188,17 @@ def _machine(d: _Doc) -> list[str]:
         f"scipy {v['scipy']}, roma {v['roma']}; Python {m['python']}; {m['os']}",
         f"- Commit: `{m['git']['commit']}` on `{m['git']['branch']}`"
         + (", **with uncommitted changes**" if m["git"]["dirty"] else ", clean tree"),
-        f"- Date: {m['date_utc']}; load average at start {_load(m['load_average_start'])}, at end {_load(m['load_average_end'])}",
+        f"- Date: {m['date_utc']}; load average at start {_load(m['load_average_start'])}, at end {_load(m['load_average_end'])}; "
+        f"other processes kept {_load_label(m.get('other_cpu_load'))} CPUs busy on average during the run",
         f"- Allocator environment: {m['malloc_env'] or 'none set (glibc defaults)'}",
-        f"- Timer: `{d.doc['clock']}`; command line: `python -m benchmarks {' '.join(m['argv'])}`".rstrip(),
+        f"- Timer: `{d.doc['clock']}`; command line: `{' '.join(['python -m benchmarks', *m['argv']])}`",
         "",
     ]
     return lines
+
+
+def _load_label(x: float | None) -> str:
+    return "-" if x is None else f"{x:.2f}"
 
 
 def _load(x):
@@ -236,7 +250,7 @@ def _at_reference(d: _Doc) -> list[str]:
     header = ["case", "group"]
     for dt in d.dtypes:
         header += [f"{dt} per point", f"{dt} efficiency", f"{dt} vs fastest form"]
-    header.append("working set (float32)")
+    header += ["spread", "working set (float32)"]
     names = d.cases_in(*_GROUP_ORDER)
     rows = []
     fastest = {}
@@ -248,7 +262,7 @@ def _at_reference(d: _Doc) -> list[str]:
         if not any(d.look.row(c, n, dt) for dt in d.dtypes):
             continue
         row = [f"`{c}`", d.groups[c]]
-        ws = None
+        ws, spread = None, "-"
         for dt in d.dtypes:
             r = d.look.row(c, n, dt)
             if r is None:
@@ -258,17 +272,26 @@ def _at_reference(d: _Doc) -> list[str]:
             row += [t_label(r["ns_per_point"] * 1e-9), num(r["efficiency"]), f"{rel:.2f}x" if rel else "-"]
             if dt == "float32" or ws is None:
                 ws = f"{b_label(r['working_set_bytes'])} ({r['cache_level']})" if r["working_set_bytes"] else "-"
-        row.append(ws or "-")
+                t = r["time_s"]
+                spread = f"{(t['p75'] - t['p25']) / t['median']:.0%} ({t['samples']})"
+        row += [spread, ws or "-"]
         rows.append(row)
-    floor_row, ws = ["floor (copy of the forward bytes)", "floor"], "-"
+    floor_row, ws, spread = ["floor (copy of the forward bytes)", "floor"], "-", "-"
     for dt in d.dtypes:
         f = d.floors.get(("floor/7r3w", n, dt))
         floor_row += [t_label(f["time_s"]["median"] / n), "1.00", "-"] if f else ["-", "-", "-"]
         if f and (dt == "float32" or ws == "-"):
             ws = f"{b_label(f['working_set_bytes'])} ({f['cache_level']})"
-    rows.append(floor_row + [ws])
+            t = f["time_s"]
+            spread = f"{(t['p75'] - t['p25']) / t['median']:.0%} ({t['samples']})"
+    rows.append(floor_row + [spread, ws])
     lines += _table(header, rows)
-    lines += ["", "'vs fastest form': time relative to the fastest `qb.rotate` method in the same dtype.", ""]
+    lines += [
+        "",
+        "'vs fastest form': time relative to the fastest `qb.rotate` method in the same dtype. 'spread': the "
+        "interquartile range of the samples over their median (float32 if measured), and the number of samples.",
+        "",
+    ]
     return lines
 
 
@@ -297,6 +320,11 @@ def _sweep_tables(d: _Doc, plots_: list[str]) -> list[str]:
             for n in d.sizes
         ]
         rows_t.append(fl)
+        load = ["other load (CPUs busy with other processes)"] + [
+            _load_label(d.floors[("floor/7r3w", n, dt)].get("other_load")) if ("floor/7r3w", n, dt) in d.floors else ""
+            for n in d.sizes
+        ]
+        rows_t.append(load)
         lines += [f"### {dt}: nanoseconds per point", ""] + _table(header, rows_t) + [""]
         lines += [f"### {dt}: efficiency (floor / time)", ""] + _table(header, rows_e) + [""]
     lines += [
@@ -489,53 +517,85 @@ def _note(d: _Doc) -> list[str]:
     return lines
 
 
+_NOTE_FORMS = ("rotate/rodrigues", "rotate/sandwich", "rotate/matrix", "apply_matrix")
+
+
 def _verdict(d: _Doc, fr: dict, n: int) -> list[str]:
-    t = {
-        name: d.look.time(name, n) for name in ("rotate/rodrigues", "rotate/matrix", "apply_matrix", "rotate/sandwich")
-    }
-    ts = {name: d.look.time(name, n) for name in ("shared/rodrigues", "shared/matrix", "shared/sandwich")}
-    if not all(t.values()) or not fr:
-        return ["(The verdict needs rotate/rodrigues, rotate/matrix, rotate/sandwich and apply_matrix measured.)"]
-    f = {
-        k: fr[k]["compiled"]["flops"] for k in ("rotate/rodrigues", "rotate/matrix", "apply_matrix", "rotate/sandwich")
-    }
-    order = sorted(t, key=t.get)
-    fastest = order[0]
+    if not fr or not all(d.look.time(k, n) for k in _NOTE_FORMS):
+        return ["(The verdict needs rotate/rodrigues, rotate/sandwich, rotate/matrix and apply_matrix measured.)"]
+    f = {k: fr[k]["compiled"]["flops"] for k in _NOTE_FORMS}
     lines = [
         "**Against the note.** The note holds the vector form to be less efficient than homogeneous transforms "
         "(the matrix). Counted per point with one quaternion each: vector form "
         f"{f['rotate/rodrigues']} flops, sandwich {f['rotate/sandwich']}, matrix form {f['rotate/matrix']} "
-        f"(building R each time), R v with R given {f['apply_matrix']}. Measured at N = {n_label(n)}, float32: "
-        + ", ".join(f"`{k}` {num(t[k] / n * 1e9, 3)} ns" for k in order)
-        + " per point."
+        f"(R built per point), R v with R given {f['apply_matrix']}; bytes per point: 40 for the quaternion forms, "
+        "60 with R given (a matrix is 36 B, a quaternion 16 B)."
     ]
-    if fastest in ("rotate/rodrigues", "rotate/sandwich"):
+    for dt in d.dtypes:
+        t = {k: d.look.time(k, n, dt) for k in _NOTE_FORMS}
+        if all(t.values()):
+            order = sorted(t, key=t.get)
+            lines.append(
+                f"Measured at N = {n_label(n)}, {dt}: "
+                + ", ".join(f"`{k}` {num(t[k] / n * 1e9, 3)} ns" for k in order)
+                + " per point."
+            )
+    # every size from 1e5 up in every dtype, where per-call costs no longer dominate
+    wins, spots = dict.fromkeys(_NOTE_FORMS, 0), 0
+    for dt in d.dtypes:
+        for size in d.sizes:
+            t = {k: d.look.time(k, size, dt) for k in _NOTE_FORMS}
+            if size >= 100_000 and all(t.values()):
+                wins[min(t, key=t.get)] += 1
+                spots += 1
+    quat = wins["rotate/rodrigues"] + wins["rotate/sandwich"]
+    mat = wins["rotate/matrix"] + wins["apply_matrix"]
+    t_ref = {k: d.look.time(k, n) for k in _NOTE_FORMS}
+    spread = max(t_ref.values()) / min(t_ref.values()) - 1
+    effs = [d.look.efficiency(k, n) for k in _NOTE_FORMS]
+    best_eff = max((e for e in effs if e is not None), default=None)
+    if spots:
         lines.append(
-            f"Here the measurement **disagrees with the note**: a quaternion form (`{fastest}`) is the fastest, ahead of "
-            f"R v with R given ({t['apply_matrix'] / t[fastest]:.2f}x its time) although that needs "
-            f"{f['apply_matrix']} flops against {f[fastest]}. A batch rotation is bound by memory, not arithmetic: "
-            "a quaternion is 16 B against a matrix's 36 B, so the matrix path moves 60 B per point where the "
-            "quaternion path moves 40 B; and building R per point costs more arithmetic than the vector form."
+            f"Fastest of the four in each of the {spots} measurements from N = 1e5 up (both dtypes): "
+            + ", ".join(f"`{k}` {wins[k]}" for k in _NOTE_FORMS)
+            + "."
         )
-    else:
-        lines.append(
-            f"Here the measurement **agrees with the note**: `{fastest}` is the fastest "
-            f"({t[order[1]] / t[fastest]:.2f}x ahead of `{order[1]}`)."
-        )
+        if quat > mat:
+            lines.append(
+                f"The measurement **disagrees with the note**: a quaternion form is fastest in {quat} of {spots}, although "
+                f"R v with R given needs {f['apply_matrix']} flops against the vector form's {f['rotate/rodrigues']}. "
+                "Rotating a batch is bound by memory traffic and per-call costs, not by arithmetic, and the matrix "
+                "moves half as many bytes again per point."
+            )
+        elif mat > quat:
+            lines.append(
+                f"The measurement **agrees with the note** in {mat} of {spots}: a matrix path is fastest there"
+                + (
+                    " (mostly R given, the cheapest arithmetic)"
+                    if wins["apply_matrix"] >= wins["rotate/matrix"]
+                    else ""
+                )
+                + "."
+            )
+        else:
+            lines.append("The measurement is **split** between the quaternion and the matrix forms.")
+    lines.append(
+        f"At N = {n_label(n)} float32 the four are within {spread:.0%} of each other while the best reaches "
+        f"{num(best_eff)} of the floor: their differences are small beside what every form leaves on the table, "
+        "so this ranking reflects the present kernels and may change as they approach the floor."
+    )
+    ts = {k: d.look.time(k, n) for k in ("shared/rodrigues", "shared/matrix", "shared/sandwich")}
     if all(ts.values()):
         s_order = sorted(ts, key=ts.get)
-        shared_pp = {k: (fr[k.replace("shared", "rotate")]["per_point_shared"] or {}).get("flops") for k in ts}
+        pp = {k: (fr[k.replace("shared", "rotate")]["per_point_shared"] or {}).get("flops") for k in ts}
         lines.append(
             "With one quaternion for all points the note's point is the matrix's: built once, R v costs "
-            f"{shared_pp['shared/matrix']} flops per point against the vector form's {shared_pp['shared/rodrigues']} "
-            "(even with its quaternion-only part hoisted; the kernel recomputes it per point). Measured: "
+            f"{pp['shared/matrix']} flops per point against the vector form's {pp['shared/rodrigues']} "
+            "(even with its quaternion-only part hoisted; the kernel recomputes it per point), for the same 24 B "
+            f"per point. Measured at N = {n_label(n)} float32: "
             + ", ".join(f"`{k}` {num(ts[k] / n * 1e9, 3)} ns" for k in s_order)
             + " per point"
-            + (
-                "; the memory traffic is the same 24 B per point, so the difference is arithmetic."
-                if s_order[0] == "shared/matrix"
-                else "; all read and write the same 24 B per point, and the arithmetic difference does not show."
-            )
+            + ("; the matrix is fastest, as the arithmetic predicts." if s_order[0] == "shared/matrix" else ".")
         )
     return lines
 

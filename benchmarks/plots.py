@@ -75,7 +75,11 @@ def _grid(doc, key: str, path: Path) -> Path:
     dtypes = doc["config"]["dtypes"]
     panels = [p for p in PANELS if _cases(doc, p[1])]
     fig, axes = plt.subplots(
-        len(panels), len(dtypes), figsize=(7.5 * len(dtypes), 4.6 * len(panels)), squeeze=False, constrained_layout=True
+        len(panels),
+        len(dtypes),
+        figsize=(7 * len(dtypes) + 2.6, 4.6 * len(panels)),
+        squeeze=False,
+        constrained_layout=True,
     )
     groups = {c["name"]: c["group"] for c in doc["cases"]}
     floors = {}
@@ -110,8 +114,9 @@ def _grid(doc, key: str, path: Path) -> Path:
             ax.set_xlabel("N (points)")
             ax.set_title(f"{title}, {dtype}")
             ax.grid(True, which="both", alpha=0.3)
-            if ax.get_legend_handles_labels()[0]:
-                ax.legend(fontsize=7, ncol=2, loc="best")
+            # one legend per row, outside the last panel, so no line hides behind it
+            if col == len(dtypes) - 1 and ax.get_legend_handles_labels()[0]:
+                ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
     device = "GPU" if doc["device"] == "cuda" else "CPU"
     what = "Time per point" if key == "time" else "Efficiency"
     fig.suptitle(

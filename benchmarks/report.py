@@ -14,12 +14,14 @@ is not finite):
   ``clock`` (what timed it), ``duration_s``;
 * ``config``: the run's settings (``Config``), plus ``is_default``;
 * ``machine``: CPU model, CPUs, caches, memory, threads, versions, allocator environment, git
-  commit and dirtiness, date, load averages, the card (``cuda``) if any;
+  commit and dirtiness, date, load averages, ``other_cpu_load`` (CPUs other processes kept busy
+  during the run, on average), the card (``cuda``) if any;
 * ``floors[]``: ``n, dtype, name, passes [[read, written] scalars per point], bytes_per_point,
   working_set_bytes, cache_level, sets, time_s {median, min, p25, p75, samples, inner},
-  bandwidth_gbs``;
+  bandwidth_gbs, other_load``;
 * ``results[]``: ``suite ("sweep" / "latency"), case, group, label, n, dtype, time_s {...},
-  ns_per_point, bytes_per_point, working_set_bytes, cache_level, sets, floor_s, efficiency``;
+  ns_per_point, bytes_per_point, working_set_bytes, cache_level, sets, floor_s, efficiency,
+  other_load`` (CPUs other processes kept busy while that size was measured);
 * ``skipped[]``: ``case, suite, n, dtype, reason`` (a case that could not run);
 * ``cases[]``: ``name, label, group, tier, note``;
 * ``flops``: ``rows[] {name, label, function, compiled, zeros_folded, per_point_shared}`` with
@@ -69,6 +71,7 @@ SCHEMA = {
         "quatbatch_threads": int,
         "load_average_start": (list, type(None)),
         "load_average_end": (list, type(None)),
+        "other_cpu_load": OPT_NUM,
         "versions": dict,
         "malloc_env": dict,
         "argv": list,
@@ -88,6 +91,7 @@ SCHEMA = {
             "sets": int,
             "time_s": STATS,
             "bandwidth_gbs": NUM,
+            "other_load": OPT_NUM,
         }
     ],
     "results": [
@@ -106,6 +110,7 @@ SCHEMA = {
             "sets": int,
             "floor_s": OPT_NUM,
             "efficiency": OPT_NUM,
+            "other_load": OPT_NUM,
         }
     ],
     "skipped": [{"case": str, "suite": str, "n": int, "dtype": str, "reason": str}],

@@ -1,11 +1,15 @@
 """The orchestration: plan the measurements, take them, and assemble the result document.
 
-For each (suite, dtype, N) the inputs are allocated once (one set on the CPU, enough sets to
-exceed the L2 cache on CUDA) and every applicable case and floor is an *entry*. Each entry is
-calibrated first (warm-up, calls per sample, how many samples fit its budget); then the samples
-are taken in ``Config.rounds`` round-robin passes over the entries, each pass preceded by one
-warm-up call per entry so it meets its own working set, not the previous entry's. Floors are
-entries like the cases, so a case and its floor see the same conditions of a shared machine.
+The work is a list of *blocks*, one per (suite, dtype, N), each holding *entries*: every
+applicable case, and the floor of each traffic pattern among them (floors are entries like the
+cases, so a case and its floor see the same conditions). The samples are taken in
+``Config.rounds`` passes over **all** blocks: a burst of load on a shared machine (a test suite
+starting beside the run) then lands in one pass of many cases instead of all samples of one, and
+the medians shrug it off. In each pass a block allocates its inputs afresh (one set on the CPU,
+enough sets to exceed the L2 cache on CUDA), outside any timed region; in the first pass each
+entry is calibrated (warm-up, calls per sample, how many samples fit its budget), and in every
+pass each entry gets one warm-up call before its samples, so it meets its own working set rather
+than the previous entry's.
 """
 
 from __future__ import annotations
@@ -26,7 +30,7 @@ from .inputs import input_sets, sets_needed
 
 SCHEMA_VERSION = 1
 
-#: calls slower than this skip the per-round warm-up (their cache state cannot matter)
+#: calls slower than this skip the per-pass warm-up (their cache state cannot matter)
 _WARM_UP_UNDER_S = 0.1
 
 
@@ -35,13 +39,39 @@ class _Entry:
     """One thing timed at one size: a case, or the floor of one traffic pattern."""
 
     name: str
-    make: object  # () -> list of callables, one per input set
+    make: object  # (input sets) -> list of callables, one per input set
     case: cases.Case | None = None
     traffic: floor_mod.Traffic | None = None
     inner: int = 1
     per_call: float = 0.0
     count: int = 0
     samples: list[float] = field(default_factory=list)
+    failed: bool = False
+
+
+@dataclass
+class _Block:
+    suite: str
+    dtype_name: str
+    n: int
+    cases: list
+    sets: int = 1
+    entries: list[_Entry] = field(default_factory=list)
+    other_cpu_s: float = 0.0  # CPU seconds other processes used while this block was measured
+    wall_s: float = 0.0
+    load_known: bool = True
+
+    @property
+    def other_load(self) -> float | None:
+        return self.other_cpu_s / self.wall_s if self.load_known and self.wall_s > 0 else None
+
+    @property
+    def dtype(self) -> torch.dtype:
+        return getattr(torch, self.dtype_name)
+
+    @property
+    def itemsize(self) -> int:
+        return torch.finfo(self.dtype).bits // 8
 
 
 def _floor_name(t: floor_mod.Traffic) -> str:
@@ -77,65 +107,65 @@ def plan(config: Config, selected: list[cases.Case]) -> list[tuple[str, str, int
     return blocks
 
 
-def _measure_block(config, clock, device, caches, suite, dtype_name, n, block_cases, bar, skipped):
-    dtype = getattr(torch, dtype_name)
-    itemsize = torch.finfo(dtype).bits // 8
-    smallest_ws = min((c.traffic.working_set for c in block_cases if c.traffic), default=10) * n * itemsize
-    l2 = caches[0]["total_bytes"] if device.type == "cuda" else None
-    k = sets_needed(device, smallest_ws, l2)
-    sets = input_sets(n, dtype, device, k)
-
-    entries: list[_Entry] = []
-    if suite == "sweep":
+def _entries(block: _Block, device: torch.device) -> list[_Entry]:
+    n, dtype = block.n, block.dtype
+    entries = []
+    if block.suite == "sweep":
         seen = []
-        for c in block_cases:
+        for c in block.cases:
             if c.traffic is not None and c.traffic not in seen:
                 seen.append(c.traffic)
         for t in seen:
             entries.append(
                 _Entry(
                     _floor_name(t),
-                    lambda t=t: [floor_mod.floor_callable(floor_mod.floor_buffers(t, n, dtype, device)) for _ in sets],
+                    lambda sets, t=t: [
+                        floor_mod.floor_callable(floor_mod.floor_buffers(t, n, dtype, device)) for _ in sets
+                    ],
                     traffic=t,
                 )
             )
-    for c in block_cases:
-        entries.append(_Entry(c.name, lambda c=c: [c.build(s) for s in sets], case=c, traffic=c.traffic))
+    for c in block.cases:
+        entries.append(_Entry(c.name, lambda sets, c=c: [c.build(s) for s in sets], case=c, traffic=c.traffic))
+    return entries
 
-    live = []
-    for e in entries:
-        bar.set_postfix_str(e.name, refresh=False)
-        try:
-            fns = e.make()
-            e.inner, e.per_call = timing.calibrate(fns, clock, config.min_sample_s)
-        except Exception as exc:  # an optional peer missing or broken: recorded, never hidden
-            skipped.append({"case": e.name, "suite": suite, "n": n, "dtype": dtype_name, "reason": repr(exc)})
-            bar.update(config.rounds)
+
+def _pass(config, clock, device, block: _Block, r: int, bar, skipped) -> None:
+    """One pass over a block: fresh inputs, then (first pass) calibration, then this pass's samples."""
+    sets = input_sets(block.n, block.dtype, device, block.sets)
+    if r == 0:
+        block.entries = _entries(block, device)
+    for e in block.entries:
+        if e.failed:
+            bar.update(1)
             continue
+        bar.set_postfix_str(e.name, refresh=False)
+        fns = None
+        try:
+            fns = e.make(sets)
+            if r == 0:
+                e.inner, e.per_call = timing.calibrate(fns, clock, config.min_sample_s)
+                e.count = timing.sample_plan(e.per_call, e.inner, config.repeats, config.budget_s)
+            per_round = _split(e.count, config.rounds)
+            if r < len(per_round):
+                if r > 0 and e.per_call < _WARM_UP_UNDER_S:
+                    timing.warm_up(fns, clock)
+                e.samples += timing.take_samples(fns, clock, e.inner, per_round[r], offset=r)
+        except Exception as exc:  # an optional peer missing or broken: recorded, never hidden
+            e.failed = True
+            skipped.append(
+                {"case": e.name, "suite": block.suite, "n": block.n, "dtype": block.dtype_name, "reason": repr(exc)}
+            )
         finally:
             qb.set_num_threads(None)
-        e.count = timing.sample_plan(e.per_call, e.inner, config.repeats, config.budget_s)
-        live.append(e)
         del fns
-
-    for r in range(config.rounds):
-        for e in live:
-            per_round = _split(e.count, config.rounds)
-            if r >= len(per_round):
-                bar.update(1)
-                continue
-            bar.set_postfix_str(e.name, refresh=False)
-            fns = e.make()
-            if e.per_call < _WARM_UP_UNDER_S:
-                timing.warm_up(fns, clock)
-            e.samples += timing.take_samples(fns, clock, e.inner, per_round[r], offset=r)
-            del fns
-            bar.update(1)
-
-    return _rows(live, suite, dtype_name, n, itemsize, k, caches)
+        bar.update(1)
+    del sets
 
 
-def _rows(live, suite, dtype_name, n, itemsize, k, caches):
+def _rows(block: _Block, caches):
+    live = [e for e in block.entries if not e.failed and e.samples]
+    suite, dtype_name, n, itemsize, k = block.suite, block.dtype_name, block.n, block.itemsize, block.sets
     floors = {}
     floor_rows = []
     for e in live:
@@ -156,6 +186,7 @@ def _rows(live, suite, dtype_name, n, itemsize, k, caches):
                     "sets": k,
                     "time_s": stats.to_dict(),
                     "bandwidth_gbs": moved / stats.median / 1e9,
+                    "other_load": block.other_load,
                 }
             )
     rows = []
@@ -182,6 +213,7 @@ def _rows(live, suite, dtype_name, n, itemsize, k, caches):
                 "sets": k,
                 "floor_s": floor_s,
                 "efficiency": floor_mod.efficiency(floor_s, stats.median),
+                "other_load": block.other_load,
             }
         )
     return rows, floor_rows
@@ -215,6 +247,7 @@ def run(config: Config, progress: bool = True) -> dict:
     if device.type == "cuda" and not torch.cuda.is_available():
         raise SystemExit("--device cuda: torch sees no CUDA device here")
     started = time.perf_counter()
+    start_snapshot = machine.cpu_snapshot()
     info = machine.describe(device)
     caches = _caches(info, device)
     clock = timing.make_clock(device)
@@ -225,11 +258,28 @@ def run(config: Config, progress: bool = True) -> dict:
     )
     bar = _bar(n_entries * config.rounds + 2, progress)
 
+    l2 = caches[0]["total_bytes"] if device.type == "cuda" else None
+    work = []
+    for suite, dtype_name, n, cs in blocks:
+        b = _Block(suite, dtype_name, n, cs)
+        smallest = min((c.traffic.working_set for c in cs if c.traffic), default=10) * n * b.itemsize
+        b.sets = sets_needed(device, smallest, l2)
+        work.append(b)
+
     results, floor_rows, skipped = [], [], []
     try:
-        for suite, dtype_name, n, cs in blocks:
-            bar.set_description_str(f"{suite} {dtype_name} N={n:.0e}")
-            rows, frs = _measure_block(config, clock, device, caches, suite, dtype_name, n, cs, bar, skipped)
+        for r in range(config.rounds):
+            for b in work:
+                bar.set_description_str(f"pass {r + 1}/{config.rounds} {b.suite} {b.dtype_name} N={b.n:.0e}")
+                before = machine.cpu_snapshot()
+                _pass(config, clock, device, b, r, bar, skipped)
+                after = machine.cpu_snapshot()
+                load = machine.other_load(before, after)
+                b.load_known &= load is not None
+                b.other_cpu_s += (load or 0.0) * (after[2] - before[2])
+                b.wall_s += after[2] - before[2]
+        for b in work:
+            rows, frs = _rows(b, caches)
             results += rows
             floor_rows += frs
         bar.set_description_str("accuracy")
@@ -245,6 +295,7 @@ def run(config: Config, progress: bool = True) -> dict:
 
     evaluation = targets.evaluate(results, config.sizes, config.latency_sizes, config.reference_n)
     info["load_average_end"] = _load()
+    info["other_cpu_load"] = machine.other_load(start_snapshot, machine.cpu_snapshot())
     return {
         "schema": "quatbatch-benchmark",
         "schema_version": SCHEMA_VERSION,

@@ -198,6 +198,15 @@ def test_sets_needed():
     assert sets_needed(cuda, 100, 50_000_000) == 256  # capped
 
 
+def test_other_load_from_snapshots():
+    from benchmarks import machine
+
+    # 2 CPU-seconds busy in 1 s of wall time, 1 of them ours: one CPU busy with other work
+    assert machine.other_load((10.0, 2.0, 5.0), (12.0, 3.0, 6.0)) == pytest.approx(1.0)
+    assert machine.other_load((float("nan"), 0.0, 0.0), (float("nan"), 1.0, 1.0)) is None
+    assert len(machine.cpu_snapshot()) == 3
+
+
 # ------------------------------------------------------------------------------------------
 # Config
 # ------------------------------------------------------------------------------------------
@@ -293,6 +302,7 @@ def _result(case, n, t, eff=None, suite="sweep", dtype="float32"):
         "sets": 1,
         "floor_s": t * eff if eff else None,
         "efficiency": eff,
+        "other_load": 0.1,
     }
 
 
@@ -371,12 +381,14 @@ def _synthetic_doc():
             "sets": 1,
             "time_s": {"median": 1.4, "min": 1.3, "p25": 1.35, "p75": 1.5, "samples": 9, "inner": 1},
             "bandwidth_gbs": 0.114,
+            "other_load": None,
         }
     ]
     from benchmarks import machine
 
     info = machine.describe(torch.device("cpu"))
     info["load_average_end"] = info["load_average_start"]
+    info["other_cpu_load"] = 1.5  # busy: the report must say so
     return {
         "schema": "quatbatch-benchmark",
         "schema_version": 1,
@@ -465,7 +477,14 @@ def test_report_writer_on_a_synthetic_document(tmp_path):
     report.validate(loaded)
     assert loaded["results"][0]["efficiency"] is None
     md = (tmp_path / "cpu-report.md").read_text()
-    for section in ("## Speed targets", "## Machine", "## The note's argument in numbers", "## Accuracy", "**pass**"):
+    for section in (
+        "## Speed targets",
+        "## Machine",
+        "## The note's argument in numbers",
+        "## Accuracy",
+        "**pass**",
+        "The machine was busy",
+    ):
         assert section in md
     assert "cpu-report.md" in (tmp_path / "report.md").read_text()
     for p in written:
