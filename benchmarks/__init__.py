@@ -17,7 +17,8 @@ floor, then writes a report a reader can trust at a glance. One module per job:
 * ``accuracy``: errors against an extended-precision reference, and the drift experiment;
 * ``machine``: what the run ran on, and which commit;
 * ``targets``: the issue's speed targets evaluated on the measurements (pass/fail);
-* ``run``: the orchestration; ``report`` and ``plots``: the JSON, markdown and PNG outputs.
+* ``run``: the orchestration; ``report``: the JSON schema and the files written; ``markdown``:
+  the report's text, rendered from the JSON alone; ``plots``: the PNGs.
 
 Layering: this package imports ``quatbatch`` (public API) and the ``@wp.func`` formulas of
 ``quatbatch.kernels``; nothing in the library imports it.
