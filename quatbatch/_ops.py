@@ -203,7 +203,7 @@ def _launch_elementwise(spec: Elementwise, ins, outs=None, grads=None):
     grad_views = _out_views([g.contiguous() for g in grads], spec.out_kinds, n, ndim, views[0])
     adj = [rt.typed(a, ty) for a, ty in zip(adj_in_views, in_types)]
     adj += [rt.typed(g, ty) for g, ty in zip(grad_views, out_types)]
-    rt.launch(kernel, dim, args, device, split=split, adj_args=adj, adj_split=split)
+    rt.launch(kernel, dim, args, device, split=split, adj_arrays=adj)
     return [a.sum_to_size(t.shape) for a, t in zip(adj_ins, ins)]
 
 
@@ -352,23 +352,21 @@ def _split(lay: _RotationLayout, op_size: int, *per_point):
     """How a CPU launch is cut across threads: the paired and shared layouts slice every per-point
     array (the operator too, when paired; ``per_point`` gives scalars per point of the arrays
     after the operator, None for an empty placeholder); the strided layout offsets its thread
-    index instead (argument 3 + len(per_point) of its kernel, ``start``)."""
-    n_arrays = 1 + len(per_point)
+    index instead (``start``, the first of its values)."""
     if lay.layout == "strided":
-        return {"start_index": n_arrays}
-    op_split = op_size if lay.layout == "paired" else None
-    return {"split": [op_split, *per_point] + [None] * 4}
+        return {"start_index": 0}
+    return {"split": [op_size if lay.layout == "paired" else None, *per_point]}
 
 
-def _layout_args(lay: _RotationLayout):
-    """The kernels' trailing arguments: thread offset, batch shape, element strides."""
+def _layout_values(lay: _RotationLayout):
+    """The kernels' trailing values: thread offset, batch shape, element strides."""
     if lay.layout != "strided":
-        return _UNUSED_LAYOUT_ARGS
+        return _UNUSED_LAYOUT_VALUES
     return [0, wp.vec4i(*lay.shape), wp.vec4i(*lay.op_strides), wp.vec4i(*lay.point_strides)]
 
 
-#: paired and shared kernels ignore the shape and strides: pass the same objects every time
-_UNUSED_LAYOUT_ARGS = [0, wp.vec4i(1, 1, 1, 1), wp.vec4i(0, 0, 0, 0), wp.vec4i(0, 0, 0, 0)]
+#: paired and shared kernels ignore these: one constant list, so launches never re-pack it
+_UNUSED_LAYOUT_VALUES = (0, wp.vec4i(1, 1, 1, 1), wp.vec4i(0, 0, 0, 0), wp.vec4i(0, 0, 0, 0))
 
 
 def _form_name(method: str, assume_unit: bool) -> str:
@@ -391,7 +389,7 @@ def rotate_forward(op: torch.Tensor, points: torch.Tensor, form: str, inverse: b
     split = _split(lay, KIND_SIZE[op_kind], 3, 3)
     for m, op_piece, points_piece, out_piece in _pieces(lay, op_src, op_kind, out.view(-1, 3)):
         arrays = [rt.flat(op_piece), rt.flat(points_piece), rt.flat(out_piece)]
-        rt.launch(kernel, m, arrays + _layout_args(lay), out.device, **split)
+        rt.launch(kernel, m, arrays, out.device, values=_layout_values(lay), **split)
     return out
 
 
@@ -419,7 +417,7 @@ def rotate_backward(
         split = _split(lay, size, 3, 3, size if need_op else None, 3 if need_points else None)
         for m, *pieces in _pieces(lay, lay.op, spec.operator, g, gop, gpt):
             arrays = [rt.flat(p) for p in pieces]
-            rt.launch(kernel, m, arrays + _layout_args(lay), points.device, **split)
+            rt.launch(kernel, m, arrays, points.device, values=_layout_values(lay), **split)
     if need_op:
         grad_op = grad_op.sum_to_size(op.shape)
     if need_points:

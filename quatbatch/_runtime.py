@@ -153,10 +153,6 @@ def _warp_array(arg) -> wp.array:
     return wp.from_torch(t.reshape(-1) if is_flat else t, dtype=wp_type, requires_grad=False)
 
 
-def _is_array(arg) -> bool:
-    return isinstance(arg, tuple)
-
-
 # -------------------------------------------------------------------------------------------
 # Output buffers
 # -------------------------------------------------------------------------------------------
@@ -210,37 +206,34 @@ class _Command:
 
     ``wp.launch`` re-infers the overload and re-packs every argument on each call (~45 us here,
     more than a 64-point rotation takes). A replay instead rewrites, in place, the array
-    descriptors (data pointer, shape, byte strides) the command already holds, and re-packs other
-    values only when they change: a few microseconds in all.
+    descriptors (data pointer, shape, byte strides) the command already holds, and re-packs the
+    trailing non-array values only when the caller passes a different list of them.
     """
 
-    def __init__(self, kernel, args, adj_args, wdev):
+    def __init__(self, kernel, arrays, values, adj_arrays, wdev):
         ensure_init()
-        inputs = [_warp_array(a) if _is_array(a) else a for a in args]
+        inputs = [_warp_array(a) for a in arrays] + list(values)
         kwargs = {}
-        if adj_args is not None:
-            adj = [_warp_array(a) if _is_array(a) else a for a in adj_args]
+        if adj_arrays is not None:
+            adj = [_warp_array(a) for a in adj_arrays] + [None] * len(values)
             kwargs = dict(adjoint=True, adj_inputs=adj)
         self.cmd = wp.launch(kernel, dim=1, inputs=inputs, device=wdev, record_tape=False, record_cmd=True, **kwargs)
         # The recorded arrays would keep the first call's tensors alive; they only serve Warp's
         # graph-capture relocation, which quatbatch does not use.
         self.cmd.fwd_args = self.cmd.adj_args = None
-        self.arrays = []  # (adjoint, index, descriptor struct installed there, is_flat)
-        self.values = []  # (adjoint, index) of the non-array arguments
-        self.packed = {}  # (adjoint, index) -> the value last packed there
+        self.n_arrays = len(arrays)
+        self.values = None  # the list of values last packed
         self.dim = None
-        for adjoint, group in ((False, args), (True, adj_args or ())):
+        self.slots = []  # (adjoint, index, descriptor struct installed there, is_flat)
+        for adjoint, group in ((False, arrays), (True, adj_arrays or ())):
             for i, a in enumerate(group):
-                if _is_array(a):
-                    d = _array_t()
-                    if a[2]:  # flat arrays: 1-D and contiguous, only pointer and length change
-                        d.ndim = 1
-                        d.strides[0] = a[0].element_size()
-                    self.cmd.set_param_at_index_from_ctype(i, d, adjoint=adjoint)
-                    self.arrays.append((adjoint, i, d, a[2]))
-                elif a is not None:
-                    self.values.append((adjoint, i))
-        self.cpu_call = self._direct_cpu_call(adj_args is not None) if wdev.is_cpu else None
+                d = _array_t()
+                if a[2]:  # flat arrays: 1-D and contiguous, only pointer and length change
+                    d.ndim = 1
+                    d.strides[0] = a[0].element_size()
+                self.cmd.set_param_at_index_from_ctype(i, d, adjoint=adjoint)
+                self.slots.append((adjoint, i, d, a[2]))
+        self.cpu_call = self._direct_cpu_call(adj_arrays is not None) if wdev.is_cpu else None
 
     def _direct_cpu_call(self, adjoint: bool):
         """On the CPU, call the compiled entry point with argument structs kept across calls.
@@ -267,20 +260,14 @@ class _Command:
                 setattr(struct, labels[i], params[1 + offset + i])
             structs.append(struct)
         # the descriptors to rewrite are now the structs' embedded fields
-        self.arrays = [(a, i, getattr(structs[a], labels[i]), f) for a, i, _, f in self.arrays]
-        self.labels, self.structs, self.func = labels, structs, func
+        self.slots = [(a, i, getattr(structs[a], labels[i]), f) for a, i, _, f in self.slots]
+        self.labels, self.struct, self.func = labels, structs[0], func
         return [ctypes.byref(s) for s in structs]
 
-    def launch(self, stream=None):
-        if self.cpu_call is None:
-            self.cmd.launch(stream)
-        else:
-            self.func(ctypes.byref(self.cmd.params[0]), *self.cpu_call)
-
-    def bind(self, args, adj_args, dim):
-        """Point the command at this call's arguments and thread count."""
-        for adjoint, i, d, is_flat in self.arrays:
-            t, wp_type, _ = adj_args[i] if adjoint else args[i]
+    def bind(self, arrays, values, adj_arrays, dim):
+        """Point the command at this call's arrays, values and thread count."""
+        for adjoint, i, d, is_flat in self.slots:
+            t, wp_type, _ = adj_arrays[i] if adjoint else arrays[i]
             d.data = t.data_ptr()
             if is_flat:
                 d.shape[0] = t.numel()
@@ -291,25 +278,22 @@ class _Command:
             for j in range(nd):
                 d.shape[j] = t.shape[j]
                 d.strides[j] = t.stride(j) * item
-        for key in self.values:
-            adjoint, i = key
-            self.set_value(i, adj_args[i] if adjoint else args[i], adjoint)
+        if values is not self.values:
+            for j, value in enumerate(values):
+                i = self.n_arrays + j
+                self.cmd.set_param_at_index(i, value)
+                if self.cpu_call is not None:
+                    setattr(self.struct, self.labels[i], self.cmd.params[1 + i])
+            self.values = values
         if dim != self.dim:
             self.cmd.set_dim(dim)
             self.dim = dim
 
-    def set_value(self, i, value, adjoint=False):
-        old = self.packed.get((adjoint, i), _MISSING)
-        # our own constant objects (vec4i layouts) compare by identity; ints by value
-        if old is not value and (type(value) is not int or old != value):
-            self.cmd.set_param_at_index(i, value, adjoint=adjoint)  # packing costs ~1 us
-            self.packed[(adjoint, i)] = value
-            if self.cpu_call is not None:
-                offset = len(self.labels) if adjoint else 0
-                setattr(self.structs[int(adjoint)], self.labels[i], self.cmd.params[1 + offset + i])
-
-
-_MISSING = object()
+    def launch(self, stream=None):
+        if self.cpu_call is None:
+            self.cmd.launch(stream)
+        else:
+            self.func(ctypes.byref(self.cmd.params[0]), *self.cpu_call)
 
 
 class _Commands(threading.local):
@@ -324,17 +308,9 @@ class _Commands(threading.local):
 _commands = _Commands()
 
 
-def _command(kernel, args, adj_args, wdev, slot) -> _Command:
-    key = (kernel, wdev.alias, args[0][1], adj_args is not None, slot)
-    cmd = _commands.cache.get(key)
-    if cmd is None:
-        cmd = _commands.cache[key] = _Command(kernel, args, adj_args, wdev)
-    return cmd
-
-
 def _slice(arg, k, s, m):
     """The part of an array argument that threads [s, s + m) own, k leading entries each."""
-    if k is None or not _is_array(arg):
+    if k is None:
         return arg
     t, wp_type, is_flat = arg
     if is_flat:  # flat arguments may be handed over unflattened: k counts scalars
@@ -345,35 +321,40 @@ def _slice(arg, k, s, m):
 def launch(
     kernel: wp.Kernel,
     dim,
-    args: Sequence,
+    arrays: Sequence,
     device: torch.device,
     *,
+    values: Sequence = (),
     split: Sequence | None = None,
     start_index: int | None = None,
-    adj_args: Sequence | None = None,
-    adj_split: Sequence | None = None,
+    adj_arrays: Sequence | None = None,
 ) -> None:
     """Launch ``kernel`` over ``dim`` threads (an int, or a tuple for multi-dimensional kernels).
 
-    ``args`` are the kernel's arguments in order: arrays as built by ``flat`` or ``typed``, other
-    values as they are. On the CPU a 1-D launch can be cut into disjoint slices that up to
-    ``get_num_threads()`` threads run at once: ``split`` gives, per argument, how many leading
-    entries of that array one thread owns (the array is sliced per chunk), or None where every
-    chunk reads the whole argument; ``start_index`` names a thread-offset argument for kernels
-    whose indexing cannot be sliced. On CUDA the launch goes on torch's current stream.
-    ``adj_args`` (sliced by ``adj_split``) makes it an adjoint launch (Warp's generated backward);
-    its adjoint buffers accumulate, so they must start zeroed.
+    The kernel's arguments are ``arrays`` (built by ``flat`` or ``typed``), then ``values``
+    (scalars, Warp vectors). Passing the very same ``values`` object as the previous call skips
+    re-packing them. On the CPU a 1-D launch can be cut into disjoint slices that up to
+    ``get_num_threads()`` threads run at once: ``split`` gives, per array, how many leading entries
+    one thread owns (the array is sliced per chunk; ``adj_arrays`` alike), or None where every
+    chunk reads the whole array; ``start_index`` instead names a thread-offset entry of ``values``,
+    for kernels whose indexing cannot be sliced. On CUDA the launch goes on torch's current
+    stream. ``adj_arrays`` makes it an adjoint launch (Warp's generated backward); its buffers
+    accumulate, so they must start zeroed.
     """
-    n = math.prod(dim) if isinstance(dim, tuple) else dim
+    n = math.prod(dim) if type(dim) is tuple else dim
     if n == 0:
         return
     wdev = warp_device(device)
     threads = 1
-    if device.type == "cpu" and (split is not None or start_index is not None):
+    if device.type == "cpu" and n >= 2 * MIN_ELEMENTS_PER_THREAD and (split is not None or start_index is not None):
         threads = max(1, min(get_num_threads(), n // MIN_ELEMENTS_PER_THREAD))
+    cache = _commands.cache
     if threads == 1:
-        cmd = _command(kernel, args, adj_args, wdev, 0)
-        cmd.bind(args, adj_args, dim)
+        key = (kernel, wdev.alias, arrays[0][1], adj_arrays is not None, 0)
+        cmd = cache.get(key)
+        if cmd is None:
+            cmd = cache[key] = _Command(kernel, arrays, values, adj_arrays, wdev)
+        cmd.bind(arrays, values, adj_arrays, dim)
         cmd.launch(warp_stream(device))
         return
 
@@ -381,14 +362,19 @@ def launch(
     cmds = []
     for slot, s in enumerate(range(0, n, step)):
         m = min(step, n - s)
-        chunk = [_slice(a, k, s, m) for a, k in zip(args, split)] if split is not None else list(args)
+        chunk, adj_chunk, chunk_values = arrays, adj_arrays, values
+        if split is not None:
+            chunk = [_slice(a, k, s, m) for a, k in zip(arrays, split)]
+            if adj_arrays is not None:
+                adj_chunk = [_slice(a, k, s, m) for a, k in zip(adj_arrays, split)]
         if start_index is not None:
-            chunk[start_index] = s
-        adj_chunk = None
-        if adj_args is not None:
-            adj_chunk = [_slice(a, k, s, m) for a, k in zip(adj_args, adj_split)] if adj_split else adj_args
-        cmd = _command(kernel, chunk, adj_chunk, wdev, slot)
-        cmd.bind(chunk, adj_chunk, m)
+            chunk_values = list(values)
+            chunk_values[start_index] = s
+        key = (kernel, wdev.alias, arrays[0][1], adj_arrays is not None, slot)
+        cmd = cache.get(key)
+        if cmd is None:
+            cmd = cache[key] = _Command(kernel, chunk, chunk_values, adj_chunk, wdev)
+        cmd.bind(chunk, chunk_values, adj_chunk, m)
         cmds.append(cmd)
     pool = _thread_pool(threads)
     futures = [pool.submit(c.launch) for c in cmds[1:]]
