@@ -1,0 +1,994 @@
+"""The ``quatbatch rotate`` command: formats, the rotation options, atomic output, every error.
+
+Expected points come from SciPy's ``Rotation`` in float64 (and ``qb.rotate`` in float64 for the
+main case), rounded to the file's type; files are written and read back with plyfile's own
+reader and writer, which share no code with the command's data path. Most cases call
+``cli.main`` in this process (a subprocess costs two seconds of imports); the ones that need a
+real process (exit status, no traceback, signals, peak memory, the console script) run one.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import os
+import re
+import shutil
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import plyfile
+import pytest
+import torch
+from scipy.spatial.transform import Rotation
+
+import quatbatch as qb
+from quatbatch import cli
+
+HAS_CUDA = torch.cuda.is_available()
+# The worktree or clone sits next to shared/ (…/work/<checkout>/tests/test_cli.py).
+BUNNY = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "bunny.ply"
+
+#: rotation options and the same rotation built by SciPy, independently of quatbatch
+ROTATIONS = {
+    "quat": (["--quat", "0.3,-0.5,0.7,0.2"], Rotation.from_quat([0.3, -0.5, 0.7, 0.2], scalar_first=True)),
+    "quat_negative_first": (
+        ["--quat", "-0.5,0.5,0.5,0.5"],
+        Rotation.from_quat([-0.5, 0.5, 0.5, 0.5], scalar_first=True),
+    ),
+    "axis_angle_degrees": (
+        ["--axis-angle", "1,2,-0.5,40", "--degrees"],
+        Rotation.from_rotvec(np.array([1, 2, -0.5]) / np.linalg.norm([1, 2, -0.5]) * math.radians(40)),
+    ),
+    "axis_angle_radians": (["--axis-angle", "0,0,1,1.2"], Rotation.from_rotvec([0, 0, 1.2])),
+    # the note's Euler angles are SciPy's extrinsic (lower-case) "zxz"
+    "euler_zxz": (["--euler-zxz", "0.3,1.1,-2.0"], Rotation.from_euler("zxz", [0.3, 1.1, -2.0])),
+    "euler_zxz_degrees": (
+        ["--euler-zxz", "10,-80,200", "--degrees"],
+        Rotation.from_euler("zxz", [10, -80, 200], degrees=True),
+    ),
+}
+ROT_ARGS, ROT = ROTATIONS["quat"]
+
+
+def run_cli(*args) -> int:
+    return cli.main([str(a) for a in args])
+
+
+def run_subprocess(*args, env=None, **kwargs) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "quatbatch.cli", *map(str, args)],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=120,
+        **kwargs,
+    )
+
+
+def expected(points, rotation: Rotation, dtype, frame=False) -> np.ndarray:
+    """The rotated points in float64 by SciPy, rounded to the stored type."""
+    r = rotation.inv() if frame else rotation
+    return r.apply(np.asarray(points, dtype=np.float64)).astype(dtype)
+
+
+def assert_points(actual, expected_points, computed_in=np.float32):
+    """Elementwise, relative to the points' magnitude: a few ulps of the compute type."""
+    actual, expected_points = np.asarray(actual, np.float64), np.asarray(expected_points, np.float64)
+    scale = float(np.abs(expected_points).max()) if expected_points.size else 1.0
+    tol = (4e-7 if computed_in == np.float32 else 2e-7) * scale  # f64 compute: one f32 rounding
+    np.testing.assert_allclose(actual, expected_points, rtol=0, atol=tol)
+
+
+def xyz(element, names=("x", "y", "z")) -> np.ndarray:
+    return np.stack([np.asarray(element[n]) for n in names], axis=-1)
+
+
+def sha(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def one_error_line(stderr: str, pattern: str) -> None:
+    assert "Traceback" not in stderr
+    lines = stderr.strip().splitlines()
+    assert len(lines) == 1, stderr
+    assert re.search(pattern, lines[0]), lines[0]
+
+
+# -------------------------------------------------------------------------------------------
+# Test files
+# -------------------------------------------------------------------------------------------
+
+VERTEX_DTYPE = [
+    ("x", "f4"),
+    ("y", "f4"),
+    ("z", "f4"),
+    ("nx", "f4"),
+    ("ny", "f4"),
+    ("nz", "f4"),
+    ("red", "u1"),
+    ("green", "u1"),
+    ("blue", "u1"),
+    ("quality", "f8"),
+    ("label", "i4"),
+]
+
+
+def make_vertices(rng, n, dtype=VERTEX_DTYPE) -> np.ndarray:
+    v = np.empty(n, dtype=dtype)
+    for name, t in dtype:
+        if np.dtype(t).kind == "f":
+            v[name] = rng.normal(scale=5.0, size=n)
+        else:
+            v[name] = rng.integers(0, 200, size=n)
+    return v
+
+
+def make_faces(rng, n_faces, n_vertices) -> np.ndarray:
+    faces = np.empty(n_faces, dtype=[("vertex_indices", "O")])
+    faces["vertex_indices"] = [
+        rng.integers(0, n_vertices, size=rng.integers(3, 5)).astype(np.int32) for _ in range(n_faces)
+    ]
+    return faces
+
+
+def write_ply(path: Path, vertices, *, fmt="binary_little_endian", faces=None) -> Path:
+    elements = [plyfile.PlyElement.describe(vertices, "vertex")]
+    if faces is not None:
+        elements.append(
+            plyfile.PlyElement.describe(
+                faces, "face", len_types={"vertex_indices": "u1"}, val_types={"vertex_indices": "i4"}
+            )
+        )
+    byte_order = {"binary_little_endian": "<", "binary_big_endian": ">", "ascii": "="}[fmt]
+    plyfile.PlyData(
+        elements,
+        text=fmt == "ascii",
+        byte_order=byte_order,
+        comments=["made by test_cli", "second comment"],
+        obj_info=["test object"],
+    ).write(str(path))
+    return path
+
+
+def header_of(path: Path) -> bytes:
+    data = path.read_bytes()
+    return data[: data.index(b"end_header") + len(b"end_header\n")]
+
+
+# -------------------------------------------------------------------------------------------
+# PLY
+# -------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("fmt", ["binary_little_endian", "binary_big_endian", "ascii"])
+def test_ply_rotates_points_and_normals_and_copies_everything_else(tmp_path, rng, fmt):
+    vertices = make_vertices(rng, 53)
+    src = write_ply(tmp_path / "in.ply", vertices, fmt=fmt, faces=make_faces(rng, 20, 53))
+    before = sha(src)
+    out = tmp_path / "out.ply"
+
+    assert run_cli("rotate", src, out, *ROT_ARGS, "--chunk-size", 7, "--quiet") == 0  # 53 = 7 * 7 + 4
+
+    assert sha(src) == before
+    assert header_of(out) == header_of(src)  # comments, obj_info, element and property lines
+    a, b = plyfile.PlyData.read(str(src)), plyfile.PlyData.read(str(out))
+    assert [e.name for e in b.elements] == ["vertex", "face"]
+    assert b.text == a.text and b.byte_order == a.byte_order
+    assert b.comments == a.comments and b.obj_info == a.obj_info
+    assert_points(xyz(b["vertex"]), expected(xyz(a["vertex"]), ROT, np.float32))
+    assert_points(xyz(b["vertex"], ("nx", "ny", "nz")), expected(xyz(a["vertex"], ("nx", "ny", "nz")), ROT, np.float32))
+    # the same against quatbatch itself in float64
+    q64 = torch.tensor(ROT.as_quat(scalar_first=True), dtype=torch.float64)
+    ref = qb.rotate(q64, torch.from_numpy(xyz(a["vertex"]).astype(np.float64))).numpy().astype(np.float32)
+    assert_points(xyz(b["vertex"]), ref)
+    for name in ("red", "green", "blue", "quality", "label"):
+        assert b["vertex"][name].dtype == a["vertex"][name].dtype
+        assert b["vertex"][name].tobytes() == a["vertex"][name].tobytes()
+    for fa, fb in zip(a["face"]["vertex_indices"], b["face"]["vertex_indices"]):
+        np.testing.assert_array_equal(fa, fb)
+
+
+@pytest.mark.parametrize("fmt", ["binary_little_endian", "binary_big_endian"])
+def test_binary_ply_other_bytes_are_identical(tmp_path, rng, fmt):
+    """Byte for byte: the file's vertex records differ only in the rotated fields, the rest of the
+    file (faces) not at all."""
+    vertices = make_vertices(rng, 40)
+    src = write_ply(tmp_path / "in.ply", vertices, fmt=fmt, faces=make_faces(rng, 15, 40))
+    out = tmp_path / "out.ply"
+    assert run_cli("rotate", src, out, "--euler-zxz", "1,2,3", "-q", "--chunk-size", 16) == 0
+
+    raw_in, raw_out = src.read_bytes(), out.read_bytes()
+    start = len(header_of(src))
+    record = np.dtype([(n, ("<" if fmt.endswith("little_endian") else ">") + t) for n, t in VERTEX_DTYPE])
+    end = start + 40 * record.itemsize
+    assert len(raw_out) == len(raw_in)
+    assert raw_out[:start] == raw_in[:start] and raw_out[end:] == raw_in[end:]
+    rec_in = np.frombuffer(raw_in[start:end], record)
+    rec_out = np.frombuffer(raw_out[start:end], record)
+    for name in ("red", "green", "blue", "quality", "label"):
+        assert rec_out[name].tobytes() == rec_in[name].tobytes()
+    assert not np.array_equal(rec_out["x"], rec_in["x"])  # and the coordinates did move
+
+
+def test_ascii_ply_keeps_other_tokens_and_line_endings(tmp_path, rng):
+    vertices = make_vertices(rng, 12)
+    src = write_ply(tmp_path / "in.ply", vertices, fmt="ascii", faces=make_faces(rng, 5, 12))
+    # Windows line endings in the vertex rows, to check they survive
+    text = src.read_bytes()
+    head = header_of(src)
+    body = text[len(head) :].split(b"\n")
+    body[:12] = [line + b"\r" for line in body[:12]]
+    src.write_bytes(head + b"\n".join(body))
+    out = tmp_path / "out.ply"
+    assert run_cli("rotate", src, out, *ROT_ARGS, "-q", "--chunk-size", 5) == 0
+
+    lines_in = src.read_bytes()[len(head) :].split(b"\n")
+    lines_out = out.read_bytes()[len(head) :].split(b"\n")
+    assert len(lines_in) == len(lines_out)
+    names = [n for n, _ in VERTEX_DTYPE]
+    for li, lo in zip(lines_in[:12], lines_out[:12]):
+        assert lo.endswith(b"\r")
+        ti, to = li.split(), lo.split()
+        for i, n in enumerate(names):
+            if n not in ("x", "y", "z", "nx", "ny", "nz"):
+                assert to[i] == ti[i]
+    assert lines_out[12:] == lines_in[12:]  # the faces, as written
+    b = plyfile.PlyData.read(str(out))
+    assert_points(xyz(b["vertex"]), expected(xyz(vertices), ROT, np.float32))
+
+
+def test_ply_without_normals_and_double_coordinates(tmp_path, rng):
+    vertices = make_vertices(rng, 30, [("x", "f8"), ("y", "f8"), ("z", "f8"), ("alpha", "u1")])
+    src = write_ply(tmp_path / "in.ply", vertices)
+    out = tmp_path / "out.ply"
+    assert run_cli("rotate", src, out, *ROT_ARGS, "-q") == 0
+    b = plyfile.PlyData.read(str(out))
+    assert b["vertex"]["x"].dtype == np.float64  # computed in the file's own type
+    np.testing.assert_allclose(xyz(b["vertex"]), ROT.apply(xyz(vertices)), rtol=0, atol=1e-13)
+    assert b["vertex"]["alpha"].tobytes() == vertices["alpha"].tobytes()
+
+
+@pytest.mark.parametrize("stored", ["f4", "f8"])
+def test_ply_of_bare_xyz_records_with_faces(tmp_path, rng, stored):
+    """Records of only x, y, z (most point clouds), which the reader rotates in its buffer."""
+    vertices = make_vertices(rng, 45, [("x", stored), ("y", stored), ("z", stored)])
+    src = write_ply(tmp_path / "in.ply", vertices, faces=make_faces(rng, 9, 45))
+    out = tmp_path / "out.ply"
+    assert run_cli("rotate", src, out, *ROT_ARGS, "--chunk-size", 8, "-q") == 0
+    start = len(header_of(src)) + 45 * 3 * np.dtype(stored).itemsize
+    assert out.read_bytes()[start:] == src.read_bytes()[start:]  # the faces
+    b = plyfile.PlyData.read(str(out))
+    assert b["vertex"]["x"].dtype == np.dtype(stored)
+    if stored == "f4":
+        assert_points(xyz(b["vertex"]), expected(xyz(vertices), ROT, np.float32))
+    else:
+        np.testing.assert_allclose(xyz(b["vertex"]), ROT.apply(xyz(vertices)), rtol=0, atol=1e-13)
+
+
+@pytest.mark.parametrize("dtype", ["float32", "float64"])
+def test_dtype_option_sets_compute_precision_and_output_keeps_file_type(tmp_path, rng, dtype):
+    vertices = make_vertices(rng, 25)
+    src = write_ply(tmp_path / "in.ply", vertices)
+    out = tmp_path / "out.ply"
+    assert run_cli("rotate", src, out, *ROT_ARGS, "--dtype", dtype, "-q") == 0
+    b = plyfile.PlyData.read(str(out))
+    assert b["vertex"]["x"].dtype == np.float32
+    assert_points(xyz(b["vertex"]), expected(xyz(vertices), ROT, np.float32), computed_in=np.dtype(dtype).type)
+
+
+def test_bunny_round_trip_keeps_faces(tmp_path):
+    if not BUNNY.exists():
+        pytest.skip(f"{BUNNY} is not here (shared test data)")
+    turned, back = tmp_path / "turned.ply", tmp_path / "back.ply"
+    rotation = ["--axis-angle", "0.2,1,0.3,75", "--degrees"]
+    assert run_cli("rotate", BUNNY, turned, *rotation, "--chunk-size", 10_000, "-q") == 0
+    assert run_cli("rotate", turned, back, *rotation, "--frame", "--dtype", "float64", "-q") == 0
+
+    a, t, b = (plyfile.PlyData.read(str(p)) for p in (BUNNY, turned, back))
+    assert a["vertex"].count == t["vertex"].count == 34_834
+    r = Rotation.from_rotvec(np.array([0.2, 1, 0.3]) / np.linalg.norm([0.2, 1, 0.3]) * math.radians(75))
+    assert_points(xyz(t["vertex"]), expected(xyz(a["vertex"]), r, np.float32))
+    assert_points(xyz(b["vertex"]), xyz(a["vertex"]), computed_in=np.float32)  # two roundings
+    # faces: the bytes after the vertex block, unchanged
+    start = len(header_of(BUNNY)) + 34_834 * 12
+    assert turned.read_bytes()[start:] == back.read_bytes()[start:] == BUNNY.read_bytes()[start:]
+    assert len(t["face"]["vertex_indices"]) == 69_451
+
+
+# -------------------------------------------------------------------------------------------
+# Rotation options
+# -------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("rotation", list(ROTATIONS))
+@pytest.mark.parametrize("frame", [False, True], ids=["active", "frame"])
+def test_rotation_options_match_scipy(tmp_path, rng, rotation, frame):
+    args, r = ROTATIONS[rotation]
+    points = rng.normal(scale=2.0, size=(40, 3))
+    np.save(tmp_path / "in.npy", points)
+    out = tmp_path / "out.npy"
+    assert run_cli("rotate", tmp_path / "in.npy", out, *args, *(["--frame"] if frame else []), "-q") == 0
+    np.testing.assert_allclose(np.load(out), expected(points, r, np.float64, frame), rtol=0, atol=1e-13)
+
+
+@pytest.mark.parametrize("method", ["sandwich", "rodrigues", "matrix"])
+def test_methods_agree(tmp_path, rng, method):
+    points = rng.normal(size=(33, 3))
+    np.save(tmp_path / "in.npy", points)
+    out = tmp_path / "out.npy"
+    assert run_cli("rotate", tmp_path / "in.npy", out, *ROT_ARGS, "--method", method, "-q") == 0
+    np.testing.assert_allclose(np.load(out), ROT.apply(points), rtol=0, atol=1e-13)
+
+
+def test_non_unit_quaternion_is_its_rotation(tmp_path, rng):
+    points = rng.normal(size=(10, 3))
+    np.save(tmp_path / "in.npy", points)
+    out = tmp_path / "out.npy"
+    assert run_cli("rotate", tmp_path / "in.npy", out, "--quat", "3,-5,7,2", "-q") == 0
+    np.testing.assert_allclose(
+        np.load(out), Rotation.from_quat([3, -5, 7, 2], scalar_first=True).apply(points), rtol=0, atol=1e-13
+    )
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["--quat", "1e300,-2e300,3e299,0"],
+        ["--quat", "1e-300,-2e-300,3e-301,0"],
+        ["--axis-angle", "1e300,-2e300,3e299,0.7"],
+    ],
+    ids=["huge-quat", "tiny-quat", "huge-axis"],
+)
+def test_extreme_but_valid_rotations(tmp_path, rng, args):
+    """|q|^2 of these overflows or underflows float64; they are still rotations."""
+    points = rng.normal(size=(10, 3))
+    np.save(tmp_path / "in.npy", points)
+    assert run_cli("rotate", tmp_path / "in.npy", tmp_path / "out.npy", *args, "-q") == 0
+    if args[0] == "--quat":
+        r = Rotation.from_quat([1, -2, 0.3, 0], scalar_first=True)
+    else:
+        r = Rotation.from_rotvec(np.array([1, -2, 0.3]) / np.linalg.norm([1, -2, 0.3]) * 0.7)
+    np.testing.assert_allclose(np.load(tmp_path / "out.npy"), r.apply(points), rtol=0, atol=1e-13)
+
+
+def test_threads_option(tmp_path, rng):
+    points = rng.normal(size=(100, 3))
+    np.save(tmp_path / "in.npy", points)
+    try:
+        assert run_cli("rotate", tmp_path / "in.npy", tmp_path / "out.npy", *ROT_ARGS, "--threads", 1, "-q") == 0
+        assert qb.get_num_threads() == 1
+    finally:
+        qb.set_num_threads(None)
+    np.testing.assert_allclose(np.load(tmp_path / "out.npy"), ROT.apply(points), rtol=0, atol=1e-13)
+
+
+# -------------------------------------------------------------------------------------------
+# .npy
+# -------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("dtype", "shape", "order"),
+    [
+        ("<f4", (50, 3), "C"),
+        ("<f8", (50, 3), "C"),
+        (">f8", (50, 3), "C"),
+        ("<f2", (50, 3), "C"),
+        ("<f4", (50, 3), "F"),
+        ("<f8", (4, 6, 3), "C"),
+        ("<f4", (3,), "C"),
+        ("<f4", (0, 3), "C"),
+    ],
+    ids=["f32", "f64", "f64-big-endian", "f16", "f32-fortran", "f64-3d", "one-point", "empty"],
+)
+def test_npy(tmp_path, rng, dtype, shape, order):
+    points = np.asarray(rng.normal(scale=3.0, size=shape), dtype=dtype, order=order)
+    np.save(tmp_path / "in.npy", points)
+    out = tmp_path / "out.npy"
+    assert run_cli("rotate", tmp_path / "in.npy", out, *ROT_ARGS, "--chunk-size", 8, "-q") == 0
+    got = np.load(out)
+    assert got.dtype == np.dtype(dtype) and got.shape == shape
+    want = expected(points.reshape(-1, 3), ROT, got.dtype).reshape(shape)
+    if np.dtype(dtype).itemsize == 8:
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-13)
+    elif np.dtype(dtype).itemsize == 4:
+        assert_points(got, want)
+    else:  # float16: computed in float32, one float16 rounding
+        np.testing.assert_allclose(got.astype(np.float64), want.astype(np.float64), rtol=1e-3, atol=1e-3)
+
+
+# -------------------------------------------------------------------------------------------
+# Output: atomic, in place, permissions
+# -------------------------------------------------------------------------------------------
+
+
+def test_in_place_replaces_in_and_keeps_its_mode(tmp_path, rng):
+    points = rng.normal(size=(20, 3))
+    path = tmp_path / "p.npy"
+    np.save(path, points)
+    path.chmod(0o640)
+    assert run_cli("rotate", path, *ROT_ARGS, "--in-place", "-q") == 0
+    np.testing.assert_allclose(np.load(path), ROT.apply(points), rtol=0, atol=1e-13)
+    assert path.stat().st_mode & 0o777 == 0o640
+    assert run_cli("rotate", path, path, *ROT_ARGS, "--in-place", "--frame", "-q") == 0  # OUT may name IN
+    np.testing.assert_allclose(np.load(path), points, rtol=0, atol=1e-13)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["p.npy"]  # no temporary left
+
+
+def test_new_output_gets_umask_mode(tmp_path, rng):
+    np.save(tmp_path / "in.npy", rng.normal(size=(4, 3)))
+    old = os.umask(0o027)
+    try:
+        assert run_cli("rotate", tmp_path / "in.npy", tmp_path / "out.npy", *ROT_ARGS, "-q") == 0
+    finally:
+        os.umask(old)
+    assert (tmp_path / "out.npy").stat().st_mode & 0o777 == 0o640
+
+
+def test_output_through_a_symlink_writes_its_target(tmp_path, rng):
+    points = rng.normal(size=(6, 3))
+    np.save(tmp_path / "in.npy", points)
+    np.save(tmp_path / "target.npy", np.zeros((1, 3)))
+    (tmp_path / "link.npy").symlink_to(tmp_path / "target.npy")
+    assert run_cli("rotate", tmp_path / "in.npy", tmp_path / "link.npy", *ROT_ARGS, "-q") == 0
+    assert (tmp_path / "link.npy").is_symlink()
+    np.testing.assert_allclose(np.load(tmp_path / "target.npy"), ROT.apply(points), rtol=0, atol=1e-13)
+
+
+def test_failure_mid_file_leaves_out_and_in_unchanged(tmp_path, rng, capfd):
+    """An ASCII file that ends early fails after chunks were written: OUT keeps its old bytes."""
+    src = write_ply(tmp_path / "in.ply", make_vertices(rng, 30), fmt="ascii")
+    head = header_of(src)
+    lines = src.read_bytes()[len(head) :].split(b"\n")
+    src.write_bytes(head + b"\n".join(lines[:25]))  # 25 of the 30 vertices
+    out = tmp_path / "out.ply"
+    out.write_bytes(b"previous contents")
+    before = sha(src)
+    capfd.readouterr()
+
+    assert run_cli("rotate", src, out, *ROT_ARGS, "--chunk-size", 4, "-q") == 1
+
+    one_error_line(
+        capfd.readouterr().err,
+        r"^quatbatch: error: .*in\.ply: unexpected end of file at line \d+ \(vertex 25\); .*out\.ply left unchanged$",
+    )
+    assert out.read_bytes() == b"previous contents"
+    assert sha(src) == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["in.ply", "out.ply"]
+
+
+def test_sigterm_mid_way_leaves_out_absent_and_in_intact(tmp_path, rng):
+    """A real process, stopped by a signal while it pauses after its first chunk (a test-only hook)."""
+    src = write_ply(tmp_path / "in.ply", make_vertices(rng, 1000), faces=make_faces(rng, 10, 1000))
+    before = sha(src)
+    marker = tmp_path / "first-chunk-written"
+    out = tmp_path / "out.ply"
+    env = dict(os.environ, **{cli._TEST_PAUSE_ENV: str(marker)})
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "quatbatch.cli", "rotate", src, out, *ROT_ARGS, "--chunk-size", "100"],
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
+    try:
+        deadline = time.monotonic() + 90
+        while not marker.exists():
+            assert proc.poll() is None, proc.stderr.read()
+            assert time.monotonic() < deadline, "the first chunk never arrived"
+            time.sleep(0.05)
+        # the temporary file exists now, with the first chunk in it
+        assert any(p.name.endswith(".quatbatch-tmp") for p in tmp_path.iterdir())
+        proc.send_signal(signal.SIGTERM)
+        _, stderr = proc.communicate(timeout=30)
+    finally:
+        proc.kill()
+        proc.wait()
+    assert proc.returncode == 128 + signal.SIGTERM
+    one_error_line(stderr, r"^quatbatch: stopped by SIGTERM; nothing was written$")
+    assert not out.exists()
+    assert sha(src) == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["first-chunk-written", "in.ply"]
+
+
+def test_ctrl_c_mid_way_leaves_the_old_out(tmp_path, rng, capfd, monkeypatch):
+    """SIGINT (Ctrl-C) in this process, while the command pauses after its first chunk."""
+    src = write_ply(tmp_path / "in.ply", make_vertices(rng, 1000))
+    before = sha(src)
+    out = tmp_path / "out.ply"
+    out.write_bytes(b"previous contents")
+    marker = tmp_path / "first-chunk-written"
+    monkeypatch.setenv(cli._TEST_PAUSE_ENV, str(marker))
+
+    def interrupt_after_first_chunk():
+        deadline = time.monotonic() + 60
+        while not marker.exists() and time.monotonic() < deadline:
+            time.sleep(0.01)
+        if marker.exists():
+            os.kill(os.getpid(), signal.SIGINT)
+
+    thread = threading.Thread(target=interrupt_after_first_chunk, daemon=True)
+    thread.start()
+    capfd.readouterr()
+    status = run_cli("rotate", src, out, *ROT_ARGS, "--chunk-size", 100, "-q")
+    thread.join()
+    assert marker.exists()
+    assert status == 128 + signal.SIGINT
+    one_error_line(capfd.readouterr().err, r"^quatbatch: stopped by SIGINT; nothing was written$")
+    assert out.read_bytes() == b"previous contents"
+    assert sha(src) == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["first-chunk-written", "in.ply", "out.ply"]
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # restored
+
+
+def test_quiet_prints_nothing_and_the_summary_otherwise(tmp_path, rng, capfd):
+    np.save(tmp_path / "in.npy", rng.normal(size=(7, 3)))
+    capfd.readouterr()
+    assert run_cli("rotate", tmp_path / "in.npy", tmp_path / "a.npy", *ROT_ARGS, "--quiet") == 0
+    assert capfd.readouterr() == ("", "")
+    assert run_cli("rotate", tmp_path / "in.npy", tmp_path / "b.npy", *ROT_ARGS) == 0
+    captured = capfd.readouterr()
+    summary = re.escape(
+        f"quatbatch: rotated 7 points (x, y, z) from {tmp_path / 'in.npy'} into {tmp_path / 'b.npy'} in "
+    )
+    assert captured.out == "" and re.fullmatch(summary + r"\d+\.\d\d s\n", captured.err), captured.err
+
+
+# -------------------------------------------------------------------------------------------
+# Errors: one line, a nonzero status, no traceback, no output file
+# -------------------------------------------------------------------------------------------
+
+
+def _ply_text(*lines) -> bytes:
+    return ("\n".join(lines) + "\n").encode()
+
+
+BAD_FILES = {
+    "xy_only.ply": _ply_text(
+        "ply", "format ascii 1.0", "element vertex 1", "property float x", "property float y", "end_header", "1 2"
+    ),
+    "no_vertex.ply": _ply_text("ply", "format ascii 1.0", "element point 1", "property float x", "end_header", "1"),
+    "bad_type.ply": _ply_text("ply", "format ascii 1.0", "element vertex 1", "property flaot x", "end_header"),
+    "not_ply.ply": b"OFF\n3 1 0\n",
+    "no_end_header.ply": _ply_text("ply", "format binary_little_endian 1.0", "element vertex 1", "property float x"),
+    "int_coords.ply": _ply_text(
+        "ply", "format ascii 1.0", "element vertex 1", *(f"property int {c}" for c in "xyz"), "end_header", "1 2 3"
+    ),
+    "half_normals.ply": _ply_text(
+        "ply",
+        "format ascii 1.0",
+        "element vertex 1",
+        *(f"property float {c}" for c in ("x", "y", "z", "nx", "ny")),
+        "end_header",
+        "1 2 3 0 1",
+    ),
+    "list_vertex.ply": _ply_text(
+        "ply",
+        "format ascii 1.0",
+        "element vertex 1",
+        *(f"property float {c}" for c in "xyz"),
+        "property list uchar int extra",
+        "end_header",
+        "1 2 3 1 7",
+    ),
+    "short_row.ply": _ply_text(
+        "ply",
+        "format ascii 1.0",
+        "element vertex 2",
+        *(f"property float {c}" for c in "xyz"),
+        "end_header",
+        "1 2 3",
+        "4 5",
+    ),
+    "word.ply": _ply_text(
+        "ply", "format ascii 1.0", "element vertex 1", *(f"property float {c}" for c in "xyz"), "end_header", "1 two 3"
+    ),
+    "truncated.ply": _ply_text(
+        "ply",
+        "format binary_little_endian 1.0",
+        "element vertex 100",
+        *(f"property float {c}" for c in "xyz"),
+        "end_header",
+    )
+    + bytes(12 * 99),
+    "faces_first.ply": _ply_text(
+        "ply",
+        "format binary_little_endian 1.0",
+        "element face 1",
+        "property list uchar int vertex_indices",
+        "element vertex 1",
+        *(f"property float {c}" for c in "xyz"),
+        "end_header",
+    )
+    + bytes(13 + 12),
+    "points.xyz": b"1 2 3\n",
+    "not_npy.npy": b"1 2 3\n",
+}
+BAD_ARRAYS = {
+    "four_columns.npy": np.zeros((10, 4)),
+    "ints.npy": np.zeros((10, 3), dtype=np.int64),
+    "scalar.npy": np.float64(1.0),
+    "fortran_3d.npy": np.asfortranarray(np.zeros((2, 4, 3))),
+}
+
+#: (name, argv after "rotate" with IN/OUT placeholders, exit status, the whole stderr line)
+ERRORS = [
+    (
+        "missing_file",
+        ["{d}/missing.ply", "{out}.ply", *ROT_ARGS],
+        1,
+        r"^quatbatch: error: cannot read .*missing\.ply: No such file or directory$",
+    ),
+    (
+        "directory",
+        ["{d}/dir.ply", "{out}.ply", *ROT_ARGS],
+        1,
+        r"^quatbatch: error: cannot read .*dir\.ply: Is a directory$",
+    ),
+    (
+        "no_z",
+        ["{d}/xy_only.ply", "{out}.ply", *ROT_ARGS],
+        1,
+        r"xy_only\.ply: vertex element has no z \(properties: x, y\)$",
+    ),
+    (
+        "no_vertex",
+        ["{d}/no_vertex.ply", "{out}.ply", *ROT_ARGS],
+        1,
+        r"no_vertex\.ply: no 'vertex' element \(elements: point\)$",
+    ),
+    (
+        "bad_type",
+        ["{d}/bad_type.ply", "{out}.ply", *ROT_ARGS],
+        1,
+        r"bad_type\.ply: malformed PLY header: line 4: field type 'flaot' not in",
+    ),
+    (
+        "not_ply",
+        ["{d}/not_ply.ply", "{out}.ply", *ROT_ARGS],
+        1,
+        r"not_ply\.ply: malformed PLY header: line 1: expected 'ply'$",
+    ),
+    (
+        "no_end_header",
+        ["{d}/no_end_header.ply", "{out}.ply", *ROT_ARGS],
+        1,
+        r"no_end_header\.ply: malformed PLY header: line 5: early end-of-file$",
+    ),
+    (
+        "int_coords",
+        ["{d}/int_coords.ply", "{out}.ply", *ROT_ARGS],
+        1,
+        r"int_coords\.ply: vertex property 'x' is int32; quatbatch rotates float or double properties only$",
+    ),
+    (
+        "half_normals",
+        ["{d}/half_normals.ply", "{out}.ply", *ROT_ARGS],
+        1,
+        r"half_normals\.ply: vertex element has nx, ny but no nz$",
+    ),
+    (
+        "list_vertex",
+        ["{d}/list_vertex.ply", "{out}.ply", *ROT_ARGS],
+        1,
+        r"list_vertex\.ply: vertex property 'extra' is a list; quatbatch rotates scalar properties only$",
+    ),
+    (
+        "short_row",
+        ["{d}/short_row.ply", "{out}.ply", *ROT_ARGS],
+        1,
+        r"short_row\.ply: line 9: expected 3 vertex values, got 2; .*out\.ply left unchanged$",
+    ),
+    (
+        "word",
+        ["{d}/word.ply", "{out}.ply", *ROT_ARGS],
+        1,
+        r"word\.ply: line 8: y is 'two', not a number; .*out\.ply left unchanged$",
+    ),
+    (
+        "truncated",
+        ["{d}/truncated.ply", "{out}.ply", *ROT_ARGS],
+        1,
+        r"truncated\.ply: truncated: the header declares 100 vertices \(\d+ bytes with the header\) but the file has \d+ bytes$",
+    ),
+    (
+        "faces_first",
+        ["{d}/faces_first.ply", "{out}.ply", *ROT_ARGS],
+        1,
+        r"faces_first\.ply: element 'face', which has list properties, comes before 'vertex'",
+    ),
+    (
+        "extension",
+        ["{d}/points.xyz", "{out}.xyz", *ROT_ARGS],
+        1,
+        r"points\.xyz: unsupported file type '\.xyz'; expected one of \.ply, \.npy$",
+    ),
+    ("not_npy", ["{d}/not_npy.npy", "{out}.npy", *ROT_ARGS], 1, r"not_npy\.npy: not a valid \.npy file: "),
+    (
+        "npy_shape",
+        ["{d}/four_columns.npy", "{out}.npy", *ROT_ARGS],
+        1,
+        r"four_columns\.npy: expected an array of shape \(\.\.\., 3\), got \(10, 4\)$",
+    ),
+    (
+        "npy_scalar",
+        ["{d}/scalar.npy", "{out}.npy", *ROT_ARGS],
+        1,
+        r"scalar\.npy: expected an array of shape \(\.\.\., 3\), got \(\)$",
+    ),
+    (
+        "npy_dtype",
+        ["{d}/ints.npy", "{out}.npy", *ROT_ARGS],
+        1,
+        r"ints\.npy: expected a float16, float32 or float64 array, got int64$",
+    ),
+    (
+        "npy_fortran_3d",
+        ["{d}/fortran_3d.npy", "{out}.npy", *ROT_ARGS],
+        1,
+        r"fortran_3d\.npy: a Fortran-ordered array of shape \(2, 4, 3\); quatbatch reads those only in 2-D$",
+    ),
+    (
+        "zero_quat",
+        ["{good}", "{out}.ply", "--quat", "0,0,0,0"],
+        2,
+        r"^quatbatch rotate: error: argument --quat: the zero quaternion 0,0,0,0 is not a rotation$",
+    ),
+    (
+        "zero_axis",
+        ["{good}", "{out}.ply", "--axis-angle", "0,0,0,1"],
+        2,
+        r"^quatbatch rotate: error: argument --axis-angle: the axis 0,0,0 has no direction$",
+    ),
+    (
+        "two_rotations",
+        ["{good}", "{out}.ply", *ROT_ARGS, "--euler-zxz", "1,2,3"],
+        2,
+        r"^quatbatch rotate: error: argument --euler-zxz: not allowed with argument --quat$",
+    ),
+    (
+        "no_rotation",
+        ["{good}", "{out}.ply"],
+        2,
+        r"^quatbatch rotate: error: one of the arguments --quat --axis-angle --euler-zxz is required$",
+    ),
+    (
+        "quat_count",
+        ["{good}", "{out}.ply", "--quat", "1,2,3"],
+        2,
+        r"^quatbatch rotate: error: argument --quat: expected 4 finite numbers W,X,Y,Z, got '1,2,3'$",
+    ),
+    (
+        "quat_nan",
+        ["{good}", "{out}.ply", "--quat", "1,nan,0,0"],
+        2,
+        r"argument --quat: expected 4 finite numbers W,X,Y,Z, got '1,nan,0,0'$",
+    ),
+    (
+        "quat_word",
+        ["{good}", "{out}.ply", "--quat", "one,0,0,0"],
+        2,
+        r"argument --quat: expected 4 finite numbers W,X,Y,Z, got 'one,0,0,0'$",
+    ),
+    (
+        "euler_count",
+        ["{good}", "{out}.ply", "--euler-zxz", "1,2"],
+        2,
+        r"argument --euler-zxz: expected 3 finite numbers PHI,THETA,PSI, got '1,2'$",
+    ),
+    (
+        "quat_missing_value",
+        ["{good}", "{out}.ply", "--quat"],
+        2,
+        r"^quatbatch rotate: error: argument --quat: expected one argument$",
+    ),
+    (
+        "degrees_with_quat",
+        ["{good}", "{out}.ply", *ROT_ARGS, "--degrees"],
+        2,
+        r"argument --degrees: applies to --axis-angle and --euler-zxz, not to --quat$",
+    ),
+    (
+        "method",
+        ["{good}", "{out}.ply", *ROT_ARGS, "--method", "slerp"],
+        2,
+        r"argument --method: invalid choice: 'slerp' \(choose from '?sandwich'?, '?rodrigues'?, '?matrix'?\)$",
+    ),
+    (
+        "dtype",
+        ["{good}", "{out}.ply", *ROT_ARGS, "--dtype", "float16"],
+        2,
+        r"argument --dtype: invalid choice: 'float16'",
+    ),
+    ("device", ["{good}", "{out}.ply", *ROT_ARGS, "--device", "tpu"], 2, r"argument --device: invalid choice: 'tpu'"),
+    (
+        "chunk_size",
+        ["{good}", "{out}.ply", *ROT_ARGS, "--chunk-size", "0"],
+        2,
+        r"argument --chunk-size: expected a positive integer, got '0'$",
+    ),
+    (
+        "threads",
+        ["{good}", "{out}.ply", *ROT_ARGS, "--threads", "two"],
+        2,
+        r"argument --threads: expected a positive integer, got 'two'$",
+    ),
+    (
+        "unknown_option",
+        ["{good}", "{out}.ply", *ROT_ARGS, "--fast"],
+        2,
+        r"^quatbatch rotate: error: unrecognized arguments: --fast$",
+    ),
+    (
+        "out_is_in",
+        ["{good}", "{good}", *ROT_ARGS],
+        2,
+        r"^quatbatch rotate: error: OUT .*good\.ply is IN .*good\.ply; pass --in-place to rewrite it$",
+    ),
+    (
+        "out_hard_link",
+        ["{good}", "{d}/hardlink.ply", *ROT_ARGS],
+        2,
+        r"OUT .*hardlink\.ply is IN .*good\.ply; pass --in-place",
+    ),
+    (
+        "out_missing",
+        ["{good}", *ROT_ARGS],
+        2,
+        r"^quatbatch rotate: error: the following arguments are required: OUT \(or --in-place to rewrite IN\)$",
+    ),
+    (
+        "in_place_other_out",
+        ["{good}", "{out}.ply", *ROT_ARGS, "--in-place"],
+        2,
+        r"argument --in-place: rewrites IN itself, but OUT .*out\.ply is another file$",
+    ),
+    (
+        "out_format",
+        ["{good}", "{out}.npy", *ROT_ARGS],
+        2,
+        r"OUT .*out\.npy must be a \.ply file like IN; quatbatch does not convert formats$",
+    ),
+    (
+        "out_dir",
+        ["{good}", "{d}/nowhere/out.ply", *ROT_ARGS],
+        1,
+        r"^quatbatch: error: cannot write .*nowhere/out\.ply: directory .*nowhere does not exist$",
+    ),
+]
+if not HAS_CUDA:
+    ERRORS.append(
+        (
+            "no_cuda",
+            ["{good}", "{out}.ply", *ROT_ARGS, "--device", "cuda"],
+            1,
+            r"^quatbatch: error: --device cuda: CUDA is not available \(",
+        )
+    )
+
+
+@pytest.fixture
+def bad_inputs(tmp_path, rng):
+    for name, data in BAD_FILES.items():
+        (tmp_path / name).write_bytes(data)
+    for name, array in BAD_ARRAYS.items():
+        np.save(tmp_path / name, array)
+    (tmp_path / "dir.ply").mkdir()
+    good = write_ply(tmp_path / "good.ply", make_vertices(rng, 5))
+    os.link(good, tmp_path / "hardlink.ply")
+    return tmp_path
+
+
+def _argv(template, d: Path) -> list[str]:
+    return [a.format(d=d, out=d / "out", good=d / "good.ply") for a in template]
+
+
+@pytest.mark.parametrize(("argv", "status", "message"), [e[1:] for e in ERRORS], ids=[e[0] for e in ERRORS])
+def test_error_message(bad_inputs, capfd, argv, status, message):
+    listing = sorted(p.name for p in bad_inputs.iterdir())
+    capfd.readouterr()
+    assert run_cli("rotate", *_argv(argv, bad_inputs)) == status
+    captured = capfd.readouterr()
+    one_error_line(captured.err, message)
+    assert captured.out == ""
+    assert sorted(p.name for p in bad_inputs.iterdir()) == listing  # no OUT, no temporary
+
+
+@pytest.mark.parametrize("case", ["missing_file", "zero_quat"])
+def test_error_from_a_real_process(bad_inputs, case):
+    """The same messages from the installed entry point: one line, the status, no traceback."""
+    _, argv, status, message = next(e for e in ERRORS if e[0] == case)
+    result = run_subprocess("rotate", *_argv(argv, bad_inputs))
+    assert result.returncode == status
+    one_error_line(result.stderr, message)
+
+
+def test_top_level_usage_errors(capfd):
+    assert run_cli() == 2
+    one_error_line(capfd.readouterr().err, r"^quatbatch: error: the following arguments are required: COMMAND$")
+    assert run_cli("spin") == 2
+    one_error_line(capfd.readouterr().err, r"^quatbatch: error: argument COMMAND: invalid choice: 'spin'")
+    assert run_cli("--version") == 0
+    assert capfd.readouterr().out.strip() == f"quatbatch {qb.__version__}"
+
+
+# -------------------------------------------------------------------------------------------
+# Real processes: the module, the console script, peak memory
+# -------------------------------------------------------------------------------------------
+
+
+def test_console_script_on_a_binary_ply(tmp_path, rng):
+    """The installed ``quatbatch`` command, as a user runs it."""
+    script = shutil.which("quatbatch", path=os.path.dirname(sys.executable))
+    if script is None:
+        pytest.skip("the quatbatch console script is not installed next to this Python")
+    vertices = make_vertices(rng, 2_000)
+    src = write_ply(tmp_path / "in.ply", vertices, faces=make_faces(rng, 50, 2_000))
+    out = tmp_path / "out.ply"
+    result = subprocess.run(
+        [script, "rotate", src, out, "--axis-angle", "1,1,0,-30", "--degrees", "--chunk-size", "300"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert result.returncode == 0, result.stderr
+    # the summary line alone: no progress bar, since stderr is not a terminal
+    summary = re.escape(f"quatbatch: rotated 2,000 points (x, y, z; nx, ny, nz) from {src} into {out} in ")
+    assert re.fullmatch(summary + r"\d+\.\d\d s\n", result.stderr), result.stderr
+    assert result.stdout == ""
+    r = Rotation.from_rotvec(np.array([1, 1, 0]) / math.sqrt(2) * math.radians(-30))
+    b = plyfile.PlyData.read(str(out))
+    assert_points(xyz(b["vertex"]), expected(xyz(vertices), r, np.float32))
+    assert_points(xyz(b["vertex"], ("nx", "ny", "nz")), expected(xyz(vertices, ("nx", "ny", "nz")), r, np.float32))
+
+
+def _peak_rss_bytes(argv) -> int:
+    """Run a command and return its own peak resident set (``wait4`` gives one child's rusage)."""
+    proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    _, status, usage = os.wait4(proc.pid, 0)
+    stderr = proc.stderr.read().decode()
+    proc.stderr.close()
+    proc.returncode = os.waitstatus_to_exitcode(status)
+    assert proc.returncode == 0, stderr
+    return usage.ru_maxrss * 1024  # kilobytes on Linux
+
+
+def test_peak_memory_is_bounded_by_the_chunk_not_the_file(tmp_path):
+    """A 4M-vertex file (108 MB) in chunks of 100k: the run's peak RSS stays within half the
+    file's size of a run on a 1,000-vertex file; the same run with one chunk for the whole file
+    exceeds it, so the check would catch a reader that loads the file."""
+    rng = np.random.default_rng(6)
+    n, chunk = 4_000_000, 100_000
+    dtype = VERTEX_DTYPE[:9]  # x y z nx ny nz red green blue: 27 bytes a vertex
+    vertices = make_vertices(rng, n, dtype)
+    big = write_ply(tmp_path / "big.ply", vertices)
+    small = write_ply(tmp_path / "small.ply", vertices[:1000])
+    size = big.stat().st_size
+    assert size > 100e6
+
+    def peak(src, out, chunk_size):
+        argv = [sys.executable, "-m", "quatbatch.cli", "rotate", src, out, *ROT_ARGS, "--chunk-size", chunk_size, "-q"]
+        return _peak_rss_bytes([str(a) for a in argv])
+
+    baseline = peak(small, tmp_path / "small-out.ply", chunk)
+    streamed = peak(big, tmp_path / "big-out.ply", chunk)
+    assert streamed - baseline < size / 2, (baseline, streamed, size)
+
+    out = plyfile.PlyData.read(str(tmp_path / "big-out.ply"), mmap="r")
+    q64 = torch.tensor(ROT.as_quat(scalar_first=True), dtype=torch.float64)
+    for names in (("x", "y", "z"), ("nx", "ny", "nz")):
+        ref = qb.rotate(q64, torch.from_numpy(xyz(vertices, names).astype(np.float64))).numpy().astype(np.float32)
+        assert_points(xyz(out["vertex"], names), ref)
+    for name in ("red", "green", "blue"):
+        assert np.array_equal(out["vertex"][name], vertices[name])
+    del out
+
+    whole = peak(big, tmp_path / "whole-out.ply", n)
+    assert whole - baseline > size / 2, (baseline, whole, size)  # the check can fail
+    for p in tmp_path.glob("*.ply"):
+        p.unlink()
