@@ -1,0 +1,136 @@
+"""Rotating Dask arrays block by block: ``quatbatch.dask.rotate(points, q)``.
+
+Each block of ``points`` (chunked along its leading axes, whole along the last) becomes a torch
+tensor and goes through :func:`quatbatch.rotate` or :func:`quatbatch.rotate_frame` on the worker
+that holds it, so the work spreads over a Dask cluster the way the data do. Same convention as the
+library: quaternions scalar first ``(w, x, y, z)``, points ``(..., 3)``, active rotation on column
+vectors; a zero quaternion gives NaN in its rows.
+
+Needs the optional extra: ``pip install "quatbatch[dask]"``. ``import quatbatch`` does not import
+this module (nor Dask).
+"""
+
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+import torch
+
+try:
+    import dask.array as da
+except ImportError as e:  # pragma: no cover - depends on the environment
+    raise ImportError('quatbatch.dask needs Dask: pip install "quatbatch[dask]"') from e
+
+import quatbatch as qb
+
+__all__ = ["rotate"]
+
+_DTYPES = {np.dtype(np.float32): torch.float32, np.dtype(np.float64): torch.float64}
+
+
+def _tensor(block: np.ndarray) -> torch.Tensor:
+    # torch wants writable memory (it warns otherwise); blocks of a read-only source (a memmap, a
+    # broadcast quaternion) are copied, the others are used in place. quatbatch never writes to them.
+    return torch.from_numpy(np.require(block, requirements=("C", "W")))
+
+
+#: One quatbatch call at a time per process. Two threads making the first call of a kernel variant
+#: at once can fail inside Warp (a KeyError from its module hashing; reproduced with two plain
+#: threads, and under Dask's threaded scheduler). Serialising costs little: one call already
+#: spreads a large block over quatbatch's own CPU threads (qb.set_num_threads).
+_call_lock = threading.Lock()
+
+
+def _rotate_block(points, q, *, frame, method, assume_unit, device):
+    """One block: numpy in, numpy out (module level so that worker processes can unpickle it)."""
+    rotate = qb.rotate_frame if frame else qb.rotate
+    p = _tensor(points).to(device)
+    with _call_lock:
+        out = rotate(_tensor(q).to(device), p, method=method, assume_unit=assume_unit)
+    return out.cpu().numpy()
+
+
+def rotate(
+    points,
+    q,
+    *,
+    frame: bool = False,
+    method: str = qb.DEFAULT_METHOD,
+    assume_unit: bool = False,
+    device: str | torch.device = "cpu",
+) -> da.Array:
+    """Rotate a Dask array of points, each block with :func:`quatbatch.rotate` where it lives.
+
+    Lazy: returns a Dask array with the chunks of ``points``; nothing is computed until the caller
+    computes it (on whichever scheduler or ``distributed`` cluster is active).
+
+    Args:
+        points: ``(..., 3)`` float32 or float64 Dask array (or numpy array, wrapped with Dask's
+            default chunks). The last axis is made one chunk if it is not.
+        q: one quaternion ``(4,)``, or quaternions ``(..., 4)`` whose batch shape broadcasts to the
+            batch shape of ``points`` (one per point, say): scalar first ``(w, x, y, z)``, any
+            nonzero length. A numpy, torch or Dask array; cast to the dtype of ``points``.
+        frame: apply the coordinate-frame rotation ``q^-1 v q`` (:func:`quatbatch.rotate_frame`)
+            instead of ``q v q^-1``.
+        method: ``"sandwich"``, ``"rodrigues"`` or ``"matrix"`` (see :func:`quatbatch.rotate`).
+        assume_unit: use the unit-only shortcuts; wrong unless ``|q| = 1``.
+        device: where each block is rotated (``"cuda"`` copies it there and back).
+
+    Returns:
+        A Dask array of the shape, chunks and dtype of ``points``.
+
+    Raises:
+        ValueError: ``points`` not ``(..., 3)``, ``q`` not ``(..., 4)`` or not broadcasting to the
+            points, an unknown ``method``.
+        TypeError: ``points`` not float32 or float64, ``frame``/``assume_unit`` not bools.
+    """
+    points = points if isinstance(points, da.Array) else da.asarray(points)
+    if points.ndim == 0 or points.shape[-1] != 3:
+        raise ValueError(f"Expected `points` to have shape (..., 3), got {tuple(points.shape)}.")
+    if points.dtype not in _DTYPES:
+        raise TypeError(f"Expected `points` to be float32 or float64, got {points.dtype}.")
+    if not isinstance(frame, bool):
+        raise TypeError(f"Expected `frame` to be a bool, got {type(frame).__name__}.")
+    if isinstance(q, torch.Tensor):
+        q = q.detach().cpu().numpy()
+    q = q.astype(points.dtype) if isinstance(q, da.Array) else np.asarray(q, dtype=points.dtype)
+    if q.ndim == 0 or q.shape[-1] != 4:
+        raise ValueError(f"Expected `q` to have shape (..., 4), got {tuple(q.shape)}.")
+    batch = tuple(points.shape[:-1])
+    try:
+        fits = np.broadcast_shapes(tuple(q.shape[:-1]), batch) == batch
+    except ValueError:
+        fits = False
+    if not fits:
+        raise ValueError(
+            f"Expected the batch shape of `q` {tuple(q.shape)} to broadcast to that of `points` {tuple(points.shape)}."
+        )
+    # The library checks method, assume_unit and dtypes with its own messages: ask it now, on
+    # empty inputs, rather than in the first block on some worker.
+    dtype = _DTYPES[points.dtype]
+    check = qb.rotate_frame if frame else qb.rotate
+    check(torch.zeros(0, 4, dtype=dtype), torch.zeros(0, 3, dtype=dtype), method=method, assume_unit=assume_unit)
+
+    points = points.rechunk({points.ndim - 1: 3})
+    kwargs = dict(frame=frame, method=method, assume_unit=assume_unit, device=str(device))
+    meta = np.empty((0,) * points.ndim, dtype=points.dtype)
+    if q.ndim == 1:  # one quaternion: a constant of every task, not an array to align
+        q = np.asarray(q.compute() if isinstance(q, da.Array) else q)
+        return da.map_blocks(_rotate_block, points, q=q, dtype=points.dtype, meta=meta, **kwargs)
+    q = da.broadcast_to(da.asarray(q), batch + (4,)).rechunk(points.chunks[:-1] + ((4,),))
+    # Blockwise over the batch axes, which points and q share; their last axes (3 and 4) differ,
+    # so they get indices of their own, each a single chunk.
+    batch_index = "abcdefghijklmnopqrstuvw"[: len(batch)]
+    return da.blockwise(
+        _rotate_block,
+        batch_index + "y",
+        points,
+        batch_index + "y",
+        q,
+        batch_index + "z",
+        concatenate=True,
+        dtype=points.dtype,
+        meta=meta,
+        **kwargs,
+    )
