@@ -48,7 +48,7 @@ EXAMPLES = """\
 examples:
   quatbatch rotate bunny.ply turned.ply --axis-angle 0,0,1,90 --degrees
   quatbatch rotate scan.ply scan.ply --in-place --euler-zxz 0.1,0.2,0.3
-  quatbatch rotate points.npy out.npy --quat=-0.5,0.5,0.5,0.5 --frame --dtype float64
+  quatbatch rotate points.npy out.npy --quat=-0.5,0.5,0.5,0.5 --frame --dtype float32
 
 Quaternions are scalar first (w, x, y, z); any nonzero length stands for the rotation of q/|q|.
 The rotation is active (q v q^-1); --frame expresses the points in the rotated frame (q^-1 v q).
@@ -158,8 +158,9 @@ def build_parser() -> argparse.ArgumentParser:
     compute.add_argument(
         "--dtype",
         choices=tuple(DTYPES),
-        default=None,
-        help="compute precision (default: the file's coordinate type); the output keeps the file's types",
+        default="float64",
+        help="compute precision (default: float64, so each stored value is rounded once; float32 is "
+        "faster); the output keeps the file's types",
     )
     compute.add_argument(
         "--chunk-size",
@@ -300,15 +301,15 @@ def _output_path(args: argparse.Namespace) -> Path:
 def _transform(q: torch.Tensor, args: argparse.Namespace, device: torch.device) -> _io.Transform:
     """``(n, 3)`` numpy points to rotated numpy points, computed on ``device`` in ``--dtype``."""
     rotate = qb.rotate_frame if args.frame else qb.rotate
-    fixed = DTYPES[args.dtype] if args.dtype else None
-    cached: dict[torch.dtype, torch.Tensor] = {}
+    # float64 by default even for float32 files: the result is then the float64 rotation rounded
+    # once to the stored type (a quarter turn about z leaves z bit for bit), where float32
+    # arithmetic is off by an ulp or two. It costs little beside reading and writing the file.
+    dtype = DTYPES[args.dtype]
+    q_compute = q.to(device, dtype)
 
     def transform(v: np.ndarray) -> np.ndarray:
-        dtype = fixed or (torch.float64 if v.dtype == np.float64 else torch.float32)
-        if dtype not in cached:
-            cached[dtype] = q.to(device, dtype)
         points = torch.from_numpy(v).to(device, dtype)
-        return rotate(cached[dtype], points, method=args.method).cpu().numpy()
+        return rotate(q_compute, points, method=args.method).cpu().numpy()
 
     return transform
 

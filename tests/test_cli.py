@@ -77,8 +77,9 @@ def expected(points, rotation: Rotation, dtype, frame=False) -> np.ndarray:
     return r.apply(np.asarray(points, dtype=np.float64)).astype(dtype)
 
 
-def assert_points(actual, expected_points, computed_in=np.float32):
-    """Elementwise, relative to the points' magnitude: a few ulps of the compute type."""
+def assert_points(actual, expected_points, computed_in=np.float64):
+    """Elementwise, relative to the points' magnitude: a few ulps of the compute type (the
+    command's default, float64, leaves one rounding to the stored float32)."""
     actual, expected_points = np.asarray(actual, np.float64), np.asarray(expected_points, np.float64)
     scale = float(np.abs(expected_points).max()) if expected_points.size else 1.0
     tol = (4e-7 if computed_in == np.float32 else 2e-7) * scale  # f64 compute: one f32 rounding
@@ -249,7 +250,7 @@ def test_ply_without_normals_and_double_coordinates(tmp_path, rng):
     out = tmp_path / "out.ply"
     assert run_cli("rotate", src, out, *ROT_ARGS, "-q") == 0
     b = plyfile.PlyData.read(str(out))
-    assert b["vertex"]["x"].dtype == np.float64  # computed in the file's own type
+    assert b["vertex"]["x"].dtype == np.float64  # stored back as double
     np.testing.assert_allclose(xyz(b["vertex"]), ROT.apply(xyz(vertices)), rtol=0, atol=1e-13)
     assert b["vertex"]["alpha"].tobytes() == vertices["alpha"].tobytes()
 
@@ -271,6 +272,18 @@ def test_ply_of_bare_xyz_records_with_faces(tmp_path, rng, stored):
         np.testing.assert_allclose(xyz(b["vertex"]), ROT.apply(xyz(vertices)), rtol=0, atol=1e-13)
 
 
+def test_default_float64_compute_rounds_once(tmp_path, rng):
+    """A quarter turn about z in float32 storage: z keeps its bits, x and y swap exactly."""
+    vertices = make_vertices(rng, 200, [("x", "f4"), ("y", "f4"), ("z", "f4")])
+    src = write_ply(tmp_path / "in.ply", vertices)
+    out = tmp_path / "out.ply"
+    assert run_cli("rotate", src, out, "--axis-angle", "0,0,1,90", "--degrees", "-q") == 0
+    b = plyfile.PlyData.read(str(out))["vertex"]
+    assert b["z"].tobytes() == vertices["z"].tobytes()
+    np.testing.assert_array_equal(b["x"], -vertices["y"])
+    np.testing.assert_array_equal(b["y"], vertices["x"])
+
+
 @pytest.mark.parametrize("dtype", ["float32", "float64"])
 def test_dtype_option_sets_compute_precision_and_output_keeps_file_type(tmp_path, rng, dtype):
     vertices = make_vertices(rng, 25)
@@ -288,7 +301,7 @@ def test_bunny_round_trip_keeps_faces(tmp_path):
     turned, back = tmp_path / "turned.ply", tmp_path / "back.ply"
     rotation = ["--axis-angle", "0.2,1,0.3,75", "--degrees"]
     assert run_cli("rotate", BUNNY, turned, *rotation, "--chunk-size", 10_000, "-q") == 0
-    assert run_cli("rotate", turned, back, *rotation, "--frame", "--dtype", "float64", "-q") == 0
+    assert run_cli("rotate", turned, back, *rotation, "--frame", "-q") == 0
 
     a, t, b = (plyfile.PlyData.read(str(p)) for p in (BUNNY, turned, back))
     assert a["vertex"].count == t["vertex"].count == 34_834
