@@ -114,10 +114,11 @@ def rotate(
 
     points = points.rechunk({points.ndim - 1: 3})
     kwargs = dict(frame=frame, method=method, assume_unit=assume_unit, device=str(device))
-    meta = np.empty((0,) * points.ndim, dtype=points.dtype)
+    # token: the name the graph and dashboard show for these tasks
+    common = dict(token="quatbatch-rotate", dtype=points.dtype, meta=np.empty((0,) * points.ndim, dtype=points.dtype))
     if q.ndim == 1:  # one quaternion: a constant of every task, not an array to align
         q = np.asarray(q.compute() if isinstance(q, da.Array) else q)
-        return da.map_blocks(_rotate_block, points, q=q, dtype=points.dtype, meta=meta, **kwargs)
+        return da.map_blocks(_rotate_block, points, q=q, **common, **kwargs)
     q = da.broadcast_to(da.asarray(q), batch + (4,)).rechunk(points.chunks[:-1] + ((4,),))
     # Blockwise over the batch axes, which points and q share; their last axes (3 and 4) differ,
     # so they get indices of their own, each a single chunk.
@@ -130,7 +131,6 @@ def rotate(
         q,
         batch_index + "z",
         concatenate=True,
-        dtype=points.dtype,
-        meta=meta,
+        **common,
         **kwargs,
     )
