@@ -5,6 +5,6 @@
 batches; ``types`` names the value kinds and their flat loads and stores.
 """
 
-from . import conversion, elementwise, quaternion, rotate_kernels, rotation, types
+from . import conversion, elementwise, factory, quaternion, rotate_kernels, rotation, types
 
-__all__ = ["conversion", "elementwise", "quaternion", "rotate_kernels", "rotation", "types"]
+__all__ = ["conversion", "elementwise", "factory", "quaternion", "rotate_kernels", "rotation", "types"]

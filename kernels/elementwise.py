@@ -16,11 +16,11 @@ of a broadcast operand lands per element and the torch layer reduces it: no two 
 accumulate into one address.
 """
 
-import functools
 from typing import Any
 
 import warp as wp
 
+from .factory import kernel_factory
 from .types import SCALAR_TYPES, warp_type
 
 
@@ -29,7 +29,7 @@ def _overloads(kernel, kinds: tuple[str, ...], ndim: int) -> None:
         wp.overload(kernel, [wp.array(dtype=warp_type(k, scalar), ndim=ndim) for k in kinds])
 
 
-@functools.cache
+@kernel_factory
 def elementwise_kernel(func, in_kinds: tuple[str, ...], out_kinds: tuple[str, ...], ndim: int) -> wp.Kernel:
     """A kernel computing ``outs = func(*ins)`` per element, for 1 to 3 inputs and 1 or 2 outputs.
 

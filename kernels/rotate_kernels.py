@@ -22,12 +22,12 @@ Backward kernels write (never accumulate) per-point gradients, so no buffer need
 and no two threads touch one address; the torch layer sums them over broadcast dimensions.
 """
 
-import functools
 from dataclasses import dataclass
 from typing import Any
 
 import warp as wp
 
+from .factory import kernel_factory
 from .quaternion import conjugate
 from .rotation import (
     matrix_unit_grad,
@@ -117,7 +117,7 @@ def _flat_overloads(kernel, n_arrays: int):
         wp.overload(kernel, [wp.array(dtype=scalar)] * n_arrays + [int, wp.vec4i, wp.vec4i, wp.vec4i])
 
 
-@functools.cache
+@kernel_factory
 def rotation_kernel(form: str, layout: str, inverse: bool) -> wp.Kernel:
     """out[p] = apply(operator, point) for every point p, the operator inverted if ``inverse``
     (the frame rotation q^-1 v q is the active rotation by q*)."""
@@ -150,7 +150,7 @@ def rotation_kernel(form: str, layout: str, inverse: bool) -> wp.Kernel:
     return rotate_points
 
 
-@functools.cache
+@kernel_factory
 def rotation_backward_kernel(
     form: str, layout: str, inverse: bool, need_operator: bool, need_points: bool
 ) -> wp.Kernel:

@@ -296,6 +296,16 @@ class _Command:
             self.func(ctypes.byref(self.cmd.params[0]), *self.cpu_call)
 
 
+#: a kernel's first launch builds or loads its Warp module: one thread at a time
+_record_lock = threading.Lock()
+
+
+def _recorded(cache, key, kernel, arrays, values, adj_arrays, wdev) -> _Command:
+    with _record_lock:
+        cmd = cache[key] = _Command(kernel, arrays, values, adj_arrays, wdev)
+    return cmd
+
+
 class _Commands(threading.local):
     """Recorded commands per calling thread (concurrent callers never share one), keyed by
     kernel, device, the first array's element type (which fixes the overload), adjointness and
@@ -353,7 +363,7 @@ def launch(
         key = (kernel, wdev.alias, arrays[0][1], adj_arrays is not None, 0)
         cmd = cache.get(key)
         if cmd is None:
-            cmd = cache[key] = _Command(kernel, arrays, values, adj_arrays, wdev)
+            cmd = _recorded(cache, key, kernel, arrays, values, adj_arrays, wdev)
         cmd.bind(arrays, values, adj_arrays, dim)
         cmd.launch(warp_stream(device))
         return
@@ -373,7 +383,7 @@ def launch(
         key = (kernel, wdev.alias, arrays[0][1], adj_arrays is not None, slot)
         cmd = cache.get(key)
         if cmd is None:
-            cmd = cache[key] = _Command(kernel, chunk, chunk_values, adj_chunk, wdev)
+            cmd = _recorded(cache, key, kernel, chunk, chunk_values, adj_chunk, wdev)
         cmd.bind(chunk, chunk_values, adj_chunk, m)
         cmds.append(cmd)
     pool = _thread_pool(threads)

@@ -1,0 +1,54 @@
+"""Calling quatbatch from several Python threads at once, first calls included."""
+
+import subprocess
+import sys
+import textwrap
+
+import torch
+
+import quatbatch as qb
+
+# Run in a fresh interpreter: the race being guarded against (two threads building the same Warp
+# kernel, after which Warp cannot find one of the two among its module's kernel hashes) only
+# exists before a process has built its kernels. The compiled modules on disk are reused, so this
+# costs an interpreter start, not a compilation.
+SCRIPT = textwrap.dedent(
+    """
+    import threading, torch, quatbatch as qb
+    qb.rotate(torch.randn(4), torch.randn(300, 3))
+    barrier, errors = threading.Barrier(8), []
+    def first_call(i):
+        barrier.wait()
+        try:
+            q, v = torch.randn(300, 4), torch.randn(300, 3)
+            f = qb.rotate_frame if i % 2 else qb.rotate
+            f(q, v, method=("sandwich", "rodrigues", "matrix")[i % 3], assume_unit=i >= 4)
+            qb.normalize(q) if i % 2 else qb.to_matrix(q)
+        except Exception as e:
+            errors.append(repr(e))
+    threads = [threading.Thread(target=first_call, args=(i,)) for i in range(8)]
+    [t.start() for t in threads]
+    [t.join() for t in threads]
+    print("errors:", errors)
+    """
+)
+
+
+def test_concurrent_first_calls_from_threads():
+    for _ in range(3):
+        out = subprocess.run([sys.executable, "-c", SCRIPT], capture_output=True, text=True, timeout=300)
+        assert out.returncode == 0, out.stderr
+        assert "errors: []" in out.stdout, out.stdout
+
+
+def test_concurrent_calls_agree_with_serial_ones():
+    import concurrent.futures
+
+    g = torch.Generator().manual_seed(0)
+    qs = [qb.random(50_000, generator=g) for _ in range(6)]
+    vs = [torch.randn(50_000, 3, generator=g) for _ in range(6)]
+    serial = [qb.rotate(q, v) for q, v in zip(qs, vs)]
+    with concurrent.futures.ThreadPoolExecutor(6) as pool:
+        threaded = list(pool.map(qb.rotate, qs, vs))
+    for a, b in zip(serial, threaded):
+        torch.testing.assert_close(a, b, rtol=0, atol=0)
