@@ -21,9 +21,11 @@ SCRIPT = textwrap.dedent(
         barrier.wait()
         try:
             q, v = torch.randn(300, 4), torch.randn(300, 3)
-            f = qb.rotate_frame if i % 2 else qb.rotate
-            f(q, v, method=("sandwich", "rodrigues", "matrix")[i % 3], assume_unit=i >= 4)
-            qb.normalize(q) if i % 2 else qb.to_matrix(q)
+            # every thread makes the same first calls at once: the worst case for the race
+            qb.rotate(q, v, method="sandwich")
+            qb.rotate_frame(q, v, method="matrix", assume_unit=True)
+            qb.to_matrix(q)
+            qb.multiply(q, q)
         except Exception as e:
             errors.append(repr(e))
     threads = [threading.Thread(target=first_call, args=(i,)) for i in range(8)]
