@@ -408,6 +408,71 @@ register(
 )
 
 
+# ------------------------------------------------------------------------------------------
+# Code generation on the CPU: one rotation (the library's rotate_rodrigues @wp.func) compiled
+# four ways, each one launch on one thread into an output allocated beforehand, so that only the
+# generated loop differs (benchmarks/codegen.py counts its SIMD instructions).
+# ------------------------------------------------------------------------------------------
+
+
+def _codegen(variant: str):
+    def build(x: Inputs):
+        import warp as wp
+
+        from quatbatch._runtime import ensure_init
+        from quatbatch.kernels.rotate_kernels import rotation_kernel
+
+        from . import warp_kernels as wk
+
+        ensure_init()
+        out = torch.empty_like(x.points).fill_(0)
+        scalar = wp.float64 if x.dtype == torch.float64 else wp.float32
+        vec = {"vec3": wp.types.vector(3, scalar), "vec4": wp.types.vector(4, scalar)}
+
+        def flat(t):
+            return wp.from_torch(t.reshape(-1), dtype=scalar, requires_grad=False)
+
+        if variant == "vec-typed":
+            kernel, dim = wk.rodrigues_vec_typed, x.n
+            args = [wp.from_torch(x.q, dtype=vec["vec4"]), wp.from_torch(x.points, dtype=vec["vec3"])]
+            args = [*args, wp.from_torch(out, dtype=vec["vec3"])]
+        elif variant == "blocked-8":
+            if x.n % wk.BLOCK:
+                raise ValueError(f"the blocked variant needs N divisible by {wk.BLOCK}")
+            kernel, dim, args = wk.rodrigues_blocked, x.n // wk.BLOCK, [flat(x.q), flat(x.points), flat(out)]
+        elif variant == "start-offset":
+            kernel, dim, args = wk.rodrigues_start_offset, x.n, [flat(x.q), flat(x.points), flat(out), 0]
+        else:  # the library's kernel, as qb.rotate launches it on each CPU thread's slice
+            kernel, dim = rotation_kernel("rodrigues", "paired", False), x.n
+            args = [flat(x.q), flat(x.points), flat(out), 0, wp.vec4i(1, 1, 1, 1), wp.vec4i(), wp.vec4i()]
+        cmd = wp.launch(kernel, dim=dim, inputs=args, device="cpu", record_tape=False, record_cmd=True)
+        return cmd.launch
+
+    return build
+
+
+CODEGEN_VARIANTS = {
+    "library": "quatbatch's kernel: flat arrays, bare thread index (1 thread)",
+    "start-offset": "the same with start + wp.tid() (1 thread)",
+    "blocked-8": "8 points per thread, unrolled with wp.static (1 thread)",
+    "vec-typed": "vec4/vec3 arrays, one point per thread (1 thread)",
+}
+for _variant, _label in CODEGEN_VARIANTS.items():
+    register(
+        Case(
+            f"codegen/{_variant}",
+            _label,
+            "codegen",
+            _codegen(_variant),
+            floor.FORWARD,
+            devices=("cpu",),
+            note="one launch on one thread, output allocated beforehand: only the generated loop differs"
+            if _variant == "library"
+            else "",
+        )
+    )
+
+
 def _new_output(x: Inputs):
     v = x.points
     return lambda: torch.empty_like(v).fill_(0)

@@ -10,7 +10,18 @@ import quatbatch as qb
 from .cases import METHODS
 from .targets import Lookup
 
-_GROUP_ORDER = ["form", "peer", "shared", "shared-peer", "grad", "grad-peer", "threads", "compose", "reference"]
+_GROUP_ORDER = [
+    "form",
+    "peer",
+    "shared",
+    "shared-peer",
+    "grad",
+    "grad-peer",
+    "threads",
+    "codegen",
+    "compose",
+    "reference",
+]
 _GROUP_TITLE = {
     "form": "quatbatch, one quaternion per point",
     "peer": "peers, one quaternion per point",
@@ -19,6 +30,7 @@ _GROUP_TITLE = {
     "grad": "quatbatch, forward + backward",
     "grad-peer": "peer, forward + backward",
     "threads": "quatbatch, one thread",
+    "codegen": "one rotation compiled four ways (one thread, output allocated beforehand)",
     "compose": "composing rotations",
     "reference": "reference",
 }
@@ -389,6 +401,35 @@ def _ratios(d: _Doc) -> list[str]:
     return lines
 
 
+def _codegen(d: _Doc) -> list[str]:
+    rows_in = d.doc.get("codegen") or []
+    if not rows_in:
+        return []
+    n = d.doc["targets"]["n"]
+    lines = [
+        "## Code generation on the CPU",
+        "",
+        "The library's `rotate_rodrigues` compiled four ways and run on one thread into an output "
+        "allocated beforehand, so only the generated loop differs. Packed / scalar: floating-point "
+        "instructions on packed (SIMD, 4 to 16 lanes) or single values in the module's object code "
+        "(`objdump`, both dtypes' overloads together).",
+        "",
+    ]
+    lib = {dt: d.look.time("codegen/library", n, dt) for dt in d.dtypes}
+    header = ["variant", "packed / scalar instructions"]
+    for dt in d.dtypes:
+        header += [f"{dt} per point", f"{dt} time / library's"]
+    rows = []
+    for r in rows_in:
+        row = [f"`{r['case']}`", f"{r['packed']} / {r['scalar']}" if r["packed"] is not None else "n/a"]
+        for dt in d.dtypes:
+            t = d.look.time(r["case"], n, dt)
+            row += [t_label(t / n) if t else "", _ratio(t, lib[dt])]
+        rows.append(row)
+    lines += _table(header, rows) + [""]
+    return lines
+
+
 def _ratio(a, b) -> str:
     return f"{a / b:.2f}" if a and b else ""
 
@@ -707,6 +748,7 @@ def render(doc: dict, plot_names: list[str]) -> str:
             lines += [f"![{p}]({p})", ""]
     lines += _sweep_tables(d, plot_names)
     lines += _ratios(d)
+    lines += _codegen(d)
     lines += _latency(d)
     lines += _note(d)
     lines += _accuracy(d)

@@ -31,6 +31,7 @@ _GROUP_COLOR = {
     "grad": "tab:purple",
     "grad-peer": "tab:pink",
     "threads": "tab:cyan",
+    "codegen": "tab:red",
     "compose": "tab:gray",
     "reference": "tab:brown",
 }
@@ -130,7 +131,18 @@ def _grid(doc, key: str, path: Path) -> Path:
 def _bars(doc, path: Path) -> Path | None:
     n = doc["targets"]["n"]
     dtypes = doc["config"]["dtypes"]
-    groups_order = ["form", "peer", "shared", "shared-peer", "grad", "grad-peer", "threads", "compose", "reference"]
+    groups_order = [
+        "form",
+        "peer",
+        "shared",
+        "shared-peer",
+        "grad",
+        "grad-peer",
+        "threads",
+        "codegen",
+        "compose",
+        "reference",
+    ]
     fig, axes = plt.subplots(1, len(dtypes), figsize=(8 * len(dtypes), 9), squeeze=False, constrained_layout=True)
     any_bar = False
     for col, dtype in enumerate(dtypes):

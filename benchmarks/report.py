@@ -143,6 +143,7 @@ SCHEMA = {
         "checkpoints": list,
         "rows": [{"method": str, "renormalize": bool, "dtype": str, "metric": str, "median": list, "max": list}],
     },
+    "codegen": [{"case": str, "kernel": str, "packed": OPT_INT, "scalar": OPT_INT}],
     "targets": {
         "n": OPT_INT,
         "at_reference": bool,

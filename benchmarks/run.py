@@ -23,7 +23,7 @@ import torch
 
 import quatbatch as qb
 
-from . import accuracy, cases, flops, machine, targets, timing
+from . import accuracy, cases, codegen, flops, machine, targets, timing
 from . import floor as floor_mod
 from .config import Config, sizes_for
 from .inputs import input_sets, sets_needed
@@ -318,8 +318,30 @@ def run(config: Config, progress: bool = True) -> dict:
             "rows": acc_rows,
         },
         "drift": drift,
+        "codegen": _codegen_counts(selected) if device.type == "cpu" else [],
         "targets": evaluation,
     }
+
+
+def _codegen_counts(selected) -> list[dict]:
+    """SIMD instruction counts of the kernels behind the codegen cases (their modules are loaded
+    by now, having run)."""
+    from quatbatch.kernels.rotate_kernels import rotation_kernel
+
+    from . import warp_kernels as wk
+
+    kernels = {
+        "codegen/library": rotation_kernel("rodrigues", "paired", False),
+        "codegen/start-offset": wk.rodrigues_start_offset,
+        "codegen/blocked-8": wk.rodrigues_blocked,
+        "codegen/vec-typed": wk.rodrigues_vec_typed,
+    }
+    rows = []
+    for c in selected:
+        if c.name in kernels:
+            counts = codegen.count(codegen.object_file(kernels[c.name])) or {"packed": None, "scalar": None}
+            rows.append({"case": c.name, "kernel": kernels[c.name].key} | counts)
+    return rows
 
 
 def _load():

@@ -186,6 +186,21 @@ def evaluate(results: Sequence[dict], sizes: Sequence[int], latency_sizes: Seque
             small,
         )
     )
+    # The same call against each re-implementation: "a pure-torch implementation" is either
+    # (pytorch3d's two Hamilton products, or Isaac Lab's lean cross-product form).
+    for peer in PURE_TORCH:
+        t_peer = look.time(peer, small, suite="latency") if small else None
+        rows.append(
+            _row(
+                f"small_batch_vs_{peer.split('/')[1]}",
+                f"qb.rotate on {small} points vs {peer}: time ratio (information)",
+                t_qb / t_peer if t_qb and t_peer else None,
+                "<=",
+                None,
+                f"{t_qb * 1e6:.1f} us vs {t_peer * 1e6:.1f} us per call" if t_qb and t_peer else "not measured",
+                small,
+            )
+        )
 
     t1 = look.time(f"threads/{qb.DEFAULT_METHOD}@1", n)
     tn = look.time(default, n)

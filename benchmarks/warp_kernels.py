@@ -100,3 +100,45 @@ for _scalar in (wp.float32, wp.float64):
     )
 
 VEC3, VEC4, QUAT, MAT33 = _VEC3, _VEC4, _QUAT, _MAT33
+
+
+# ------------------------------------------------------------------------------------------
+# Code-generation variants of one rotation (the library's rotate_rodrigues), for the CPU report:
+# the library's own kernel is quatbatch.kernels.rotate_kernels.rotation_kernel("rodrigues", ...).
+# ------------------------------------------------------------------------------------------
+
+from quatbatch.kernels.rotation import rotate_rodrigues  # noqa: E402
+from quatbatch.kernels.types import load_quat, load_vec3, store_vec3  # noqa: E402
+
+#: points per thread of the blocked variant (the lead in the issue: 8 worked there)
+BLOCK = 8
+
+
+@wp.kernel(enable_backward=False, module="unique")  # own module: its own object file to inspect
+def rodrigues_vec_typed(q: wp.array(dtype=Any), v: wp.array(dtype=Any), out: wp.array(dtype=Any)):
+    """One point per thread on vec4 / vec3 arrays: the first kernel a Warp user writes."""
+    i = wp.tid()
+    out[i] = rotate_rodrigues(q[i], v[i])
+
+
+@wp.kernel(enable_backward=False, module="unique")  # own module: its own object file to inspect
+def rodrigues_start_offset(q: wp.array(dtype=Any), v: wp.array(dtype=Any), out: wp.array(dtype=Any), start: int):
+    """The library's flat kernel with its index offset at run time (``start + wp.tid()``), as CPU
+    threads would use it without slicing: this is what stops LLVM's loop vectoriser."""
+    p = start + wp.tid()
+    store_vec3(out, 3 * p, rotate_rodrigues(load_quat(q, 4 * p), load_vec3(v, 3 * p)))
+
+
+@wp.kernel(enable_backward=False, module="unique")  # own module: its own object file to inspect
+def rodrigues_blocked(q: wp.array(dtype=Any), v: wp.array(dtype=Any), out: wp.array(dtype=Any)):
+    """BLOCK consecutive points per thread over flat arrays, unrolled with wp.static (for SLP)."""
+    t = wp.tid()
+    for j in range(wp.static(BLOCK)):
+        p = t * wp.static(BLOCK) + j
+        store_vec3(out, 3 * p, rotate_rodrigues(load_quat(q, 4 * p), load_vec3(v, 3 * p)))
+
+
+for _s in (wp.float32, wp.float64):
+    wp.overload(rodrigues_vec_typed, [wp.array(dtype=_VEC4[_s]), wp.array(dtype=_VEC3[_s]), wp.array(dtype=_VEC3[_s])])
+    wp.overload(rodrigues_start_offset, [wp.array(dtype=_s)] * 3 + [int])
+    wp.overload(rodrigues_blocked, [wp.array(dtype=_s)] * 3)

@@ -15,6 +15,7 @@ Validation happens before these ops, in the public functions; here inputs are tr
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -335,11 +336,12 @@ def _rotation_layout(op: torch.Tensor, points: torch.Tensor, op_kind: str) -> _R
 def _pieces(lay: _RotationLayout, op_src: torch.Tensor, op_kind: str, *per_point: torch.Tensor):
     """Yield (count, operator, points, *per_point) pieces small enough for int32 flat offsets
     (a paired batch of 4e8 quaternions is 1.6e9 scalars; beyond 2^31 it is launched in pieces).
-    ``per_point`` are (n, k) buffers sliced alongside (outputs, gradients)."""
+    ``per_point`` are buffers sliced alongside (outputs, gradients)."""
     per_piece = _MAX_FLAT // KIND_SIZE[op_kind]
     if lay.layout == "strided" or lay.n <= per_piece:
         yield (lay.n, op_src, lay.points, *per_point)
         return
+    per_point = [b.view(lay.n, -1) if b.numel() else b for b in per_point]
     ops = op_src.reshape((-1,) + KIND_SHAPE[op_kind])
     pts = lay.points.reshape(-1, 3)
     for s in range(0, lay.n, per_piece):
@@ -348,14 +350,15 @@ def _pieces(lay: _RotationLayout, op_src: torch.Tensor, op_kind: str, *per_point
         yield (m, op_src if lay.layout == "shared" else ops[s : s + m], pts[s : s + m], *piece)
 
 
-def _split(lay: _RotationLayout, op_size: int, *per_point):
-    """How a CPU launch is cut across threads: the paired and shared layouts slice every per-point
-    array (the operator too, when paired; ``per_point`` gives scalars per point of the arrays
-    after the operator, None for an empty placeholder); the strided layout offsets its thread
-    index instead (``start``, the first of its values)."""
-    if lay.layout == "strided":
-        return {"start_index": 0}
-    return {"split": [op_size if lay.layout == "paired" else None, *per_point]}
+@functools.cache
+def _split(layout: str, op_size: int, *per_point):
+    """How a CPU launch is cut across threads, as (split, start_index): the paired and shared
+    layouts slice every per-point array (the operator too, when paired; ``per_point`` gives the
+    scalars per point of the arrays after the operator, None for an empty placeholder); the
+    strided layout offsets its thread index instead (``start``, the first of its values)."""
+    if layout == "strided":
+        return None, 0
+    return (op_size if layout == "paired" else None, *per_point), None
 
 
 def _layout_values(lay: _RotationLayout):
@@ -365,7 +368,7 @@ def _layout_values(lay: _RotationLayout):
     return [0, wp.vec4i(*lay.shape), wp.vec4i(*lay.op_strides), wp.vec4i(*lay.point_strides)]
 
 
-#: paired and shared kernels ignore these: one constant list, so launches never re-pack it
+#: paired and shared kernels ignore these: one constant tuple, so launches never re-pack it
 _UNUSED_LAYOUT_VALUES = (0, wp.vec4i(1, 1, 1, 1), wp.vec4i(0, 0, 0, 0), wp.vec4i(0, 0, 0, 0))
 
 
@@ -386,10 +389,15 @@ def rotate_forward(op: torch.Tensor, points: torch.Tensor, form: str, inverse: b
         op_src = _launch_elementwise(to_matrix, [op_src.reshape(1, 4)])[0]
         kernel_form, op_kind = "apply_matrix", MAT33
     kernel = rotation_kernel(kernel_form, lay.layout, inverse)
-    split = _split(lay, KIND_SIZE[op_kind], 3, 3)
-    for m, op_piece, points_piece, out_piece in _pieces(lay, op_src, op_kind, out.view(-1, 3)):
+    split, start = _split(lay.layout, KIND_SIZE[op_kind], 3, 3)
+    values = _layout_values(lay)
+    if lay.n <= _MAX_FLAT // KIND_SIZE[op_kind]:  # one piece: the common case, without _pieces
+        arrays = [rt.flat(op_src), rt.flat(lay.points), rt.flat(out)]
+        rt.launch(kernel, lay.n, arrays, out.device, values=values, split=split, start_index=start)
+        return out
+    for m, op_piece, points_piece, out_piece in _pieces(lay, op_src, op_kind, out):
         arrays = [rt.flat(op_piece), rt.flat(points_piece), rt.flat(out_piece)]
-        rt.launch(kernel, m, arrays, out.device, values=_layout_values(lay), **split)
+        rt.launch(kernel, m, arrays, out.device, values=values, split=split, start_index=start)
     return out
 
 
@@ -414,10 +422,11 @@ def rotate_backward(
         g = grad.expand(lay.batch + (3,)).contiguous().view(-1, 3)
         gop = grad_op.view((-1,) + op_shape) if need_op else grad_op
         gpt = grad_points.view(-1, 3) if need_points else grad_points
-        split = _split(lay, size, 3, 3, size if need_op else None, 3 if need_points else None)
+        split, start = _split(lay.layout, size, 3, 3, size if need_op else None, 3 if need_points else None)
+        values = _layout_values(lay)
         for m, *pieces in _pieces(lay, lay.op, spec.operator, g, gop, gpt):
             arrays = [rt.flat(p) for p in pieces]
-            rt.launch(kernel, m, arrays, points.device, values=_layout_values(lay), **split)
+            rt.launch(kernel, m, arrays, points.device, values=values, split=split, start_index=start)
     if need_op:
         grad_op = grad_op.sum_to_size(op.shape)
     if need_points:

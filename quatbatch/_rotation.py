@@ -18,7 +18,27 @@ from ._ops import _form_name
 DEFAULT_METHOD = "rodrigues"
 
 
+#: (method, assume_unit) -> kernel form, for the fast acceptance below
+_FORMS = {(m, unit): _form_name(m, unit) for m in _checks.METHODS for unit in (False, True)}
+_FLOATS = frozenset(_checks.SUPPORTED_DTYPES)
+
+
 def _rotation_inputs(q, points, method, assume_unit):
+    # Accept the common well-formed call in a few attribute reads (a 64-point rotation costs about
+    # as much as its validation); anything else takes the checks below, which name the problem.
+    form = _FORMS.get((method, assume_unit)) if type(assume_unit) is bool else None
+    if (
+        form is not None
+        and type(q) is torch.Tensor
+        and type(points) is torch.Tensor
+        and q.dtype is points.dtype
+        and q.dtype in _FLOATS
+        and q.shape[-1:] == (4,)
+        and points.shape[-1:] == (3,)
+        and (q.dim() == 1 or q.shape[:-1] == points.shape[:-1])
+        and q.device == points.device
+    ):
+        return q, points, form
     q = _checks.tensor("q", q, (4,))
     points = _checks.tensor("points", points, (3,))
     _checks.same_dtype_device([("q", q), ("points", points)])

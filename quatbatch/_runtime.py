@@ -191,9 +191,12 @@ def new_output(like: torch.Tensor, shape) -> torch.Tensor:
     kernel's first write makes that 24 faults instead of 12,000.
     """
     t = like.new_empty(shape)
-    if t.device.type == "cpu" and sys.platform == "linux" and t.nbytes >= HUGE_PAGE_MIN_BYTES:
+    if t.nbytes >= HUGE_PAGE_MIN_BYTES and _LINUX and t.device.type == "cpu":
         _madvise_huge(t)
     return t
+
+
+_LINUX = sys.platform == "linux"
 
 
 # -------------------------------------------------------------------------------------------
@@ -354,19 +357,20 @@ def launch(
     n = math.prod(dim) if type(dim) is tuple else dim
     if n == 0:
         return
-    wdev = warp_device(device)
+    cpu = device.type == "cpu"
     threads = 1
-    if device.type == "cpu" and n >= 2 * MIN_ELEMENTS_PER_THREAD and (split is not None or start_index is not None):
+    if cpu and n >= 2 * MIN_ELEMENTS_PER_THREAD and (split is not None or start_index is not None):
         threads = max(1, min(get_num_threads(), n // MIN_ELEMENTS_PER_THREAD))
     cache = _commands.cache
     if threads == 1:
-        key = (kernel, wdev.alias, arrays[0][1], adj_arrays is not None, 0)
+        key = (kernel, device, arrays[0][1], adj_arrays is not None, 0)
         cmd = cache.get(key)
         if cmd is None:
-            cmd = _recorded(cache, key, kernel, arrays, values, adj_arrays, wdev)
+            cmd = _recorded(cache, key, kernel, arrays, values, adj_arrays, warp_device(device))
         cmd.bind(arrays, values, adj_arrays, dim)
-        cmd.launch(warp_stream(device))
+        cmd.launch(None if cpu else warp_stream(device))
         return
+    wdev = warp_device(device)
 
     step = math.ceil(n / threads)
     cmds = []
@@ -380,7 +384,7 @@ def launch(
         if start_index is not None:
             chunk_values = list(values)
             chunk_values[start_index] = s
-        key = (kernel, wdev.alias, arrays[0][1], adj_arrays is not None, slot)
+        key = (kernel, device, arrays[0][1], adj_arrays is not None, slot)
         cmd = cache.get(key)
         if cmd is None:
             cmd = _recorded(cache, key, kernel, chunk, chunk_values, adj_chunk, wdev)

@@ -435,6 +435,7 @@ def _synthetic_doc():
                 }
             ],
         },
+        "codegen": [{"case": "codegen/library", "kernel": "k", "packed": 98, "scalar": 156}],
         "targets": targets.evaluate(results, cfg.sizes, cfg.latency_sizes, cfg.reference_n),
     }
 
@@ -522,3 +523,21 @@ def test_main_quick_smoke(tmp_path):
     for name in ("cpu-time_per_point.png", "cpu-efficiency.png", "cpu-bars.png"):
         img = matplotlib.image.imread(tmp_path / name)
         assert img.ndim == 3 and img.shape[0] > 100
+
+
+def test_codegen_counts_packed_and_scalar_instructions():
+    from benchmarks import codegen
+
+    listing = "\n".join(
+        [
+            "  40: vmulps %zmm1,%zmm2,%zmm3",
+            "  46: vfmadd231ps %ymm1,%ymm2,%ymm3",
+            "  4c: vmulss %xmm1,%xmm2,%xmm3",
+            "  52: vaddsd %xmm1,%xmm2,%xmm3",
+            "  58: vmovups (%rax),%zmm1",  # a move, not arithmetic
+            "  5e: vdivpd %zmm1,%zmm2,%zmm3",
+        ]
+    )
+    assert len(codegen.PACKED.findall(listing)) == 3
+    assert len(codegen.SCALAR.findall(listing)) == 2
+    assert codegen.count(None) is None
