@@ -256,6 +256,35 @@ register(
 )
 
 # ------------------------------------------------------------------------------------------
+# The same, into an output allocated once (out=): the kernel's own speed, without the page
+# faults a fresh large CPU result costs on every call (see reference/new-output)
+# ------------------------------------------------------------------------------------------
+
+
+def _into(method: str, shared: bool):
+    def build(x: Inputs):
+        q, v = (x.q_shared if shared else x.q), x.points
+        out = torch.empty_like(v).fill_(0)
+        return lambda: qb.rotate(q, v, method=method, out=out)
+
+    return build
+
+
+for _m in METHODS:
+    for _shared_q in (False, True):
+        register(
+            Case(
+                f"out/{'shared-' if _shared_q else ''}{_m}",
+                f"qb.rotate {_m}, {'q of shape (4,), ' if _shared_q else ''}out= allocated once",
+                "out",
+                _into(_m, _shared_q),
+                floor.SHARED if _shared_q else floor.FORWARD,
+                reference="shared" if _shared_q else "per_point",
+            )
+        )
+
+
+# ------------------------------------------------------------------------------------------
 # One quaternion shared by all points
 # ------------------------------------------------------------------------------------------
 

@@ -84,7 +84,8 @@ def defaults(device: str = "cpu", quick: bool = False) -> Config:
         # 1e8 float64 run with every peer's temporaries stays well inside 80 GB
         base = Config(
             device="cuda",
-            sizes=(10_000, 100_000, 1_000_000, 4_000_000, 10_000_000, 100_000_000),
+            sizes=(10_000, 100_000, 1_000_000, 4_000_000, 10_000_000, 32_000_000, 100_000_000),
+            reference_n=32_000_000,  # where the GPU issue states its targets
             repeats=25,
             rounds=3,
             min_sample_s=0.002,

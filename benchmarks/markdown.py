@@ -12,6 +12,7 @@ from .targets import Lookup
 
 _GROUP_ORDER = [
     "form",
+    "out",
     "peer",
     "shared",
     "shared-peer",
@@ -24,6 +25,7 @@ _GROUP_ORDER = [
 ]
 _GROUP_TITLE = {
     "form": "quatbatch, one quaternion per point",
+    "out": "quatbatch into out= (allocated once)",
     "peer": "peers, one quaternion per point",
     "shared": "quatbatch, one shared quaternion",
     "shared-peer": "peer, one shared matrix",

@@ -22,9 +22,10 @@ PANELS = (
     ("one shared quaternion", ("shared", "shared-peer"), "floor/3r3w"),
     ("forward + backward", ("grad", "grad-peer"), "floor/7r3w+10r7w"),
 )
-_LIBRARY = {"form", "shared", "grad", "threads"}
+_LIBRARY = {"form", "out", "shared", "grad", "threads"}
 _GROUP_COLOR = {
     "form": "tab:blue",
+    "out": "tab:blue",
     "peer": "tab:orange",
     "shared": "tab:green",
     "shared-peer": "tab:olive",
@@ -133,6 +134,7 @@ def _bars(doc, path: Path) -> Path | None:
     dtypes = doc["config"]["dtypes"]
     groups_order = [
         "form",
+        "out",
         "peer",
         "shared",
         "shared-peer",

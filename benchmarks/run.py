@@ -293,7 +293,7 @@ def run(config: Config, progress: bool = True) -> dict:
         qb.set_num_threads(None)
         bar.close()
 
-    evaluation = targets.evaluate(results, config.sizes, config.latency_sizes, config.reference_n)
+    evaluation = targets.evaluate(results, config.sizes, config.latency_sizes, config.reference_n, device.type)
     info["load_average_end"] = _load()
     info["other_cpu_load"] = machine.other_load(start_snapshot, machine.cpu_snapshot())
     return {

@@ -16,6 +16,12 @@ Readings of the issue's wording, stated once here and in the report:
 * "forward plus backward within 4x of the forward": the worst of the three methods;
 * "a call on 64 points well under a pure-torch implementation's": at most half the time of the
   faster plain-torch re-implementation (Isaac-Lab-style or pytorch3d-style).
+
+On CUDA (``--device cuda``, the GPU issue) the bounds differ and are evaluated at N = 3.2e7: the
+fastest method at 0.8 of the copy floor; every method at least 5x faster than the fastest
+plain-torch peer; one shared quaternion at 0.8 of its floor and at least as fast as
+``points @ R.T``; forward + backward within 4x. The Warp-builtin, roma and small-batch rows
+are shown there for information.
 """
 
 from __future__ import annotations
@@ -27,6 +33,30 @@ import quatbatch as qb
 from .cases import METHODS
 
 PURE_TORCH = ("peer/isaaclab-style", "peer/pytorch3d-style")
+
+#: per device: (bound, aim) of each target; a None bound makes the row information only
+BOUNDS = {
+    "cpu": {
+        "fastest_efficiency": (0.6, 0.8),
+        "vs_warp_builtin": (2.0, None),
+        "vs_roma": (10.0, None),
+        "vs_plain_torch": (None, None),
+        "shared_efficiency": (None, 0.8),
+        "shared_vs_matmul": (1.0, None),
+        "backward_ratio": (4.0, None),
+        "small_batch": (0.5, None),
+    },
+    "cuda": {
+        "fastest_efficiency": (0.8, None),
+        "vs_warp_builtin": (None, None),
+        "vs_roma": (None, None),
+        "vs_plain_torch": (5.0, None),
+        "shared_efficiency": (0.8, None),
+        "shared_vs_matmul": (1.0, None),
+        "backward_ratio": (4.0, None),
+        "small_batch": (None, None),
+    },
+}
 
 
 class Lookup:
@@ -83,8 +113,15 @@ def _row(tid, description, value, op, threshold, detail, n, aim=None):
     }
 
 
-def evaluate(results: Sequence[dict], sizes: Sequence[int], latency_sizes: Sequence[int], reference_n: int) -> dict:
-    """The pass/fail table, as ``{"n", "at_reference", "rows"}``."""
+def evaluate(
+    results: Sequence[dict],
+    sizes: Sequence[int],
+    latency_sizes: Sequence[int],
+    reference_n: int,
+    device: str = "cpu",
+) -> dict:
+    """The pass/fail table, as ``{"n", "at_reference", "rows"}``, with ``device``'s bounds."""
+    bounds = BOUNDS[device]
     look = Lookup(results)
     n, at_reference = evaluation_size(sizes, reference_n)
     rows = []
@@ -99,10 +136,26 @@ def evaluate(results: Sequence[dict], sizes: Sequence[int], latency_sizes: Seque
             "fastest qb.rotate method: efficiency (floor / time)",
             eff,
             ">=",
-            0.6,
+            bounds["fastest_efficiency"][0],
             f"{best} (per-point quaternions, float32)" if best else "not measured",
             n,
-            aim=0.8,
+            aim=bounds["fastest_efficiency"][1],
+        )
+    )
+
+    # the same, writing into an output allocated once: what the kernel itself reaches, without
+    # the page faults of a fresh large result (the floor's copy has its destination allocated too)
+    best_out, _ = _fastest(look, [f"out/{m}" for m in METHODS], n)
+    rows.append(
+        _row(
+            "fastest_efficiency_out",
+            "fastest qb.rotate method into out= (allocated once): efficiency (floor / time)",
+            look.efficiency(best_out, n) if best_out else None,
+            ">=",
+            bounds["fastest_efficiency"][0],
+            f"{best_out} (per-point quaternions, float32)" if best_out else "not measured",
+            n,
+            aim=bounds["fastest_efficiency"][1],
         )
     )
 
@@ -113,7 +166,7 @@ def evaluate(results: Sequence[dict], sizes: Sequence[int], latency_sizes: Seque
             "fastest method vs a plain Warp kernel calling wp.quat_rotate: speed-up",
             t_warp / t_best if t_warp and t_best else None,
             ">=",
-            2.0,
+            bounds["vs_warp_builtin"][0],
             f"{best} vs peer/warp-quat_rotate" if best else "not measured",
             n,
         )
@@ -128,8 +181,24 @@ def evaluate(results: Sequence[dict], sizes: Sequence[int], latency_sizes: Seque
             "every method, with and without assume_unit, vs roma.quat_action: smallest speed-up",
             worst[0] if len(speedups) == len(variants) else None,
             ">=",
-            10.0,
+            bounds["vs_roma"][0],
             f"slowest variant: {worst[1]}" if worst[1] else "not measured",
+            n,
+        )
+    )
+
+    torch_peers = [(look.time(c, n), c) for c in PURE_TORCH if look.time(c, n)]
+    t_torch, torch_peer = min(torch_peers) if torch_peers else (None, None)
+    method_times = [(look.time(f, n), f) for f in forms if look.time(f, n)]
+    t_slowest, slowest = max(method_times) if method_times else (None, None)
+    rows.append(
+        _row(
+            "vs_plain_torch",
+            "every method vs the fastest plain-torch re-implementation: smallest speed-up",
+            t_torch / t_slowest if t_torch and len(method_times) == len(forms) else None,
+            ">=",
+            bounds["vs_plain_torch"][0],
+            f"slowest method: {slowest} vs {torch_peer}" if slowest and torch_peer else "not measured",
             n,
         )
     )
@@ -143,9 +212,34 @@ def evaluate(results: Sequence[dict], sizes: Sequence[int], latency_sizes: Seque
             "one shared quaternion vs torch points @ R.T: speed-up",
             t_mm / t_shared if t_mm and t_shared else None,
             ">=",
-            1.0,
-            f"{shared_best}, efficiency {shared_eff:.2f} (aim 0.8)" if shared_eff is not None else "not measured",
+            bounds["shared_vs_matmul"][0],
+            f"{shared_best}" if shared_best else "not measured",
             n,
+        )
+    )
+    shared_out, _ = _fastest(look, [f"out/shared-{m}" for m in METHODS], n)
+    rows.append(
+        _row(
+            "shared_efficiency_out",
+            "one shared quaternion into out=: efficiency of the fastest method (floor / time)",
+            look.efficiency(shared_out, n) if shared_out else None,
+            ">=",
+            bounds["shared_efficiency"][0],
+            f"{shared_out}" if shared_out else "not measured",
+            n,
+            aim=0.8,
+        )
+    )
+    rows.append(
+        _row(
+            "shared_efficiency",
+            "one shared quaternion: efficiency of the fastest method (floor / time)",
+            shared_eff,
+            ">=",
+            bounds["shared_efficiency"][0],
+            f"{shared_best}" if shared_best else "not measured",
+            n,
+            aim=bounds["shared_efficiency"][1],
         )
     )
 
@@ -161,7 +255,7 @@ def evaluate(results: Sequence[dict], sizes: Sequence[int], latency_sizes: Seque
             "forward + backward / forward (worst method)",
             worst_grad[0] if len(ratios) == len(METHODS) else None,
             "<=",
-            4.0,
+            bounds["backward_ratio"][0],
             f"worst: {worst_grad[1]}; " + ", ".join(f"{m} {r:.2f}" for r, m in sorted(ratios, key=lambda x: x[1]))
             if ratios
             else "not measured",
@@ -179,7 +273,7 @@ def evaluate(results: Sequence[dict], sizes: Sequence[int], latency_sizes: Seque
             f"qb.rotate on {small} points vs plain torch: time ratio",
             t_qb / t_torch if t_qb and t_torch else None,
             "<=",
-            0.5,
+            bounds["small_batch"][0],
             f"{default} {t_qb * 1e6:.1f} us vs {torch_name} {t_torch * 1e6:.1f} us per call"
             if t_qb and t_torch
             else "not measured",

@@ -81,3 +81,46 @@ def flag(name: str, value) -> bool:
     if not isinstance(value, bool):
         raise TypeError(f"Expected `{name}` to be a bool, got {type(value).__name__}.")
     return value
+
+
+def _byte_range(t: torch.Tensor) -> tuple[int, int]:
+    start = t.data_ptr()
+    span = 1 + sum((s - 1) * st for s, st in zip(t.shape, t.stride()) if s > 0) if t.numel() else 0
+    return start, start + span * t.element_size()
+
+
+def _overlaps(a: torch.Tensor, b: torch.Tensor) -> bool:
+    if a.numel() == 0 or b.numel() == 0 or a.device != b.device:
+        return False
+    (a0, a1), (b0, b1) = _byte_range(a), _byte_range(b)
+    return a0 < b1 and b0 < a1
+
+
+def out_tensor(out, shape: tuple[int, ...], like: torch.Tensor, inputs: Sequence[tuple[str, torch.Tensor]]):
+    """Validate an ``out=`` argument: a contiguous tensor of the result's shape, dtype and device,
+    while no input requires grad."""
+    if not isinstance(out, torch.Tensor):
+        raise TypeError(f"Expected `out` to be a torch.Tensor, got {type(out).__name__}.")
+    if out.dtype != like.dtype or out.device != like.device:
+        raise TypeError(
+            f"Expected `out` to be {like.dtype} on {like.device} like the inputs, got {out.dtype} on {out.device}."
+        )
+    if tuple(out.shape) != tuple(shape):
+        raise ValueError(f"Expected `out` to have shape {tuple(shape)}, got {tuple(out.shape)}.")
+    if not out.is_contiguous():
+        raise ValueError(f"Expected `out` to be contiguous, got strides {out.stride()}.")
+    if torch.is_grad_enabled() and (out.requires_grad or any(t.requires_grad for _, t in inputs)):
+        raise RuntimeError(
+            "out= is not differentiable: call without out= when an input requires grad (or under torch.no_grad())."
+        )
+    return out
+
+
+def out_disjoint(out: torch.Tensor, inputs: Sequence[tuple[str, torch.Tensor]]) -> None:
+    """Before a kernel writes ``out`` directly: it overlaps no input, except that it may be
+    exactly the points (rotation in place: each point is read before its result is written, by
+    the same thread)."""
+    for name, t in inputs:
+        same = t.data_ptr() == out.data_ptr() and t.shape == out.shape and t.stride() == out.stride()
+        if _overlaps(out, t) and not (name == "points" and same):
+            raise ValueError(f"Expected `out` not to overlap `{name}` (only `out=points` itself may share memory).")

@@ -180,7 +180,7 @@ def _launch_elementwise(spec: Elementwise, ins, outs=None, grads=None):
     scalar = rt.scalar_type(dtype)
     batch, n, views, ndim = _elementwise_layout(ins, spec.in_kinds)
     if outs is None:
-        outs = [rt.new_output(ins[0], tuple(batch) + KIND_SHAPE[k]) for k in spec.out_kinds]
+        outs = [ins[0].new_empty(tuple(batch) + KIND_SHAPE[k]) for k in spec.out_kinds]
     if n == 0:
         if grads is None:
             return outs
@@ -376,10 +376,20 @@ def _form_name(method: str, assume_unit: bool) -> str:
     return method + ("_unit" if assume_unit else "")
 
 
-def rotate_forward(op: torch.Tensor, points: torch.Tensor, form: str, inverse: bool) -> torch.Tensor:
+def rotate_forward(
+    op: torch.Tensor, points: torch.Tensor, form: str, inverse: bool, out: torch.Tensor | None = None
+) -> torch.Tensor:
+    """Rotate into ``out`` (validated by the caller: contiguous, the batch shape, not overlapping
+    the operator, and either disjoint from the points or exactly them) or a new tensor.
+
+    A new large CPU result comes straight from the OS, and its first write faults every 4 KiB
+    page in: for 4e6 points that costs longer than the rotation, which is what ``out=`` avoids.
+    (Advising transparent huge pages was tried: faster until memory fragmented, then direct
+    compaction stalled calls for 100+ ms.)"""
     spec = FORMS[form]
     lay = _rotation_layout(op, points, spec.operator)
-    out = rt.new_output(points, lay.batch + (3,))
+    if out is None:
+        out = points.new_empty(lay.batch + (3,))
     if lay.n == 0:
         return out
     op_src, kernel_form, op_kind = lay.op, form, spec.operator
@@ -414,8 +424,8 @@ def rotate_backward(
     lay = _rotation_layout(op, points, spec.operator)
     size = KIND_SIZE[spec.operator]
     op_shape = KIND_SHAPE[spec.operator]
-    grad_op = rt.new_output(op, lay.batch + op_shape) if need_op else op.new_empty(0)
-    grad_points = rt.new_output(points, lay.batch + (3,)) if need_points else points.new_empty(0)
+    grad_op = op.new_empty(lay.batch + op_shape) if need_op else op.new_empty(0)
+    grad_points = points.new_empty(lay.batch + (3,)) if need_points else points.new_empty(0)
     if lay.n > 0 and (need_op or need_points):
         kernel = rotation_backward_kernel(form, lay.layout, inverse, need_op, need_points)
         # incoming gradients are often expanded (the gradient of a .sum()): one contiguous copy

@@ -12,7 +12,8 @@ import torch
 
 from . import _checks
 from ._autograd import call
-from ._ops import _form_name
+from ._ops import _form_name, rotate_forward
+from ._runtime import eager_fast_path
 
 #: the method the CPU benchmark measures fastest (benchmarks/results/cpu-report.md)
 DEFAULT_METHOD = "rodrigues"
@@ -46,8 +47,25 @@ def _rotation_inputs(q, points, method, assume_unit):
     return q, points, _form_name(_checks.method(method), _checks.flag("assume_unit", assume_unit))
 
 
+def _rotate_into(op, op_batch, points, consts, out, inputs):
+    """The rotation op into ``out``: written by the kernel on the plain eager path, else the
+    functional result copied in (under torch.compile or a torch.func transform), where any
+    aliasing is harmless."""
+    batch = torch.broadcast_shapes(op_batch, points.shape[:-1])
+    out = _checks.out_tensor(out, tuple(batch) + (3,), points, inputs)
+    if eager_fast_path(op, points, out):
+        _checks.out_disjoint(out, inputs)
+        return rotate_forward(op, points, *consts, out=out)
+    return out.copy_(call("rotate", op, points, consts=consts))
+
+
 def rotate(
-    q: torch.Tensor, points: torch.Tensor, *, method: str = DEFAULT_METHOD, assume_unit: bool = False
+    q: torch.Tensor,
+    points: torch.Tensor,
+    *,
+    method: str = DEFAULT_METHOD,
+    assume_unit: bool = False,
+    out: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """Rotate points by quaternions: the note's ``v' = q v q^-1`` (active, column vectors).
 
@@ -67,14 +85,20 @@ def rotate(
         method: ``"sandwich"``, ``"rodrigues"`` or ``"matrix"``.
         assume_unit: use the unit-only shortcuts (``q^-1 = q*``, the ``1 - 2y^2 - 2z^2`` matrix):
             a little less arithmetic, wrong unless ``|q| = 1``.
+        out: a contiguous tensor of the result's shape, dtype and device to write into (``out=points``
+            rotates in place). Saves the allocation, which for millions of points on the CPU costs
+            as much as the rotation (page faults). Not differentiable.
 
     Returns:
-        ``broadcast(q.shape[:-1], points.shape[:-1]) + (3,)`` tensor, on the inputs' device and
-        dtype; NaN in the rows where ``q`` is zero.
+        ``broadcast(q.shape[:-1], points.shape[:-1]) + (3,)`` tensor (``out`` if given), on the
+        inputs' device and dtype; NaN in the rows where ``q`` is zero.
 
     Raises:
-        ValueError: wrong last dimensions, batch shapes that do not broadcast, an unknown method.
-        TypeError: non-float dtypes, or ``q`` and ``points`` of different dtypes or devices.
+        ValueError: wrong last dimensions, batch shapes that do not broadcast, an unknown method,
+            an ``out`` of the wrong shape, non-contiguous, or overlapping an input.
+        TypeError: non-float dtypes, or ``q``, ``points`` (and ``out``) of different dtypes or
+            devices.
+        RuntimeError: ``out`` given while an input requires grad.
 
     Example:
         >>> q = from_axis_angle(torch.tensor([0., 0, 1]), torch.tensor(torch.pi / 2))
@@ -82,11 +106,18 @@ def rotate(
         tensor([0., 1., 0.])
     """
     q, points, form = _rotation_inputs(q, points, method, assume_unit)
+    if out is not None:
+        return _rotate_into(q, q.shape[:-1], points, (form, False), out, [("q", q), ("points", points)])
     return call("rotate", q, points, consts=(form, False))
 
 
 def rotate_frame(
-    q: torch.Tensor, points: torch.Tensor, *, method: str = DEFAULT_METHOD, assume_unit: bool = False
+    q: torch.Tensor,
+    points: torch.Tensor,
+    *,
+    method: str = DEFAULT_METHOD,
+    assume_unit: bool = False,
+    out: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """The note's coordinate-frame rotation ``v' = q^-1 v q``: the same vector, expressed in the
     frame rotated by ``q``. It undoes :func:`rotate`: ``rotate_frame(q, rotate(q, v)) == v``.
@@ -98,6 +129,7 @@ def rotate_frame(
         points: ``(..., 3)`` float tensor; batch shapes broadcast.
         method: ``"sandwich"``, ``"rodrigues"`` or ``"matrix"`` (see :func:`rotate`).
         assume_unit: use the unit-only shortcuts; wrong unless ``|q| = 1``.
+        out: as for :func:`rotate`.
 
     Returns:
         ``broadcast(q.shape[:-1], points.shape[:-1]) + (3,)`` tensor.
@@ -106,16 +138,19 @@ def rotate_frame(
         ValueError, TypeError: as :func:`rotate`.
     """
     q, points, form = _rotation_inputs(q, points, method, assume_unit)
+    if out is not None:
+        return _rotate_into(q, q.shape[:-1], points, (form, True), out, [("q", q), ("points", points)])
     return call("rotate", q, points, consts=(form, True))
 
 
-def apply_matrix(matrix: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
+def apply_matrix(matrix: torch.Tensor, points: torch.Tensor, *, out: torch.Tensor | None = None) -> torch.Tensor:
     """``matrix @ v`` for batches of 3x3 matrices and points: the matrix form with the matrix
     already built (by :func:`to_matrix`, say), without materialising broadcast operands.
 
     Args:
         matrix: ``(..., 3, 3)`` float tensor (row-major, column-vector convention).
         points: ``(..., 3)`` float tensor; batch shapes broadcast.
+        out: as for :func:`rotate`.
 
     Returns:
         ``broadcast(matrix.shape[:-2], points.shape[:-1]) + (3,)`` tensor.
@@ -127,6 +162,9 @@ def apply_matrix(matrix: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
     points = _checks.tensor("points", points, (3,))
     _checks.same_dtype_device([("matrix", matrix), ("points", points)])
     _checks.broadcast([("matrix", matrix.shape[:-2]), ("points", points.shape[:-1])])
+    if out is not None:
+        inputs = [("matrix", matrix), ("points", points)]
+        return _rotate_into(matrix, matrix.shape[:-2], points, ("apply_matrix", False), out, inputs)
     return call("rotate", matrix, points, consts=("apply_matrix", False))
 
 

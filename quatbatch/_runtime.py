@@ -11,7 +11,6 @@ from __future__ import annotations
 import ctypes
 import math
 import os
-import sys
 import threading
 from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
@@ -151,52 +150,6 @@ def typed(t: torch.Tensor, wp_type) -> tuple:
 def _warp_array(arg) -> wp.array:
     t, wp_type, is_flat = arg
     return wp.from_torch(t.reshape(-1) if is_flat else t, dtype=wp_type, requires_grad=False)
-
-
-# -------------------------------------------------------------------------------------------
-# Output buffers
-# -------------------------------------------------------------------------------------------
-
-#: outputs at least this large get transparent huge pages on Linux (see ``new_output``)
-HUGE_PAGE_MIN_BYTES = 4 << 20
-_HUGE = 2 << 20
-_MADV_HUGEPAGE = 14
-_libc = None
-
-
-def _madvise_huge(t: torch.Tensor) -> None:
-    global _libc
-    if _libc is None:
-        try:
-            _libc = ctypes.CDLL(None, use_errno=True)
-            _libc.madvise.argtypes = (ctypes.c_void_p, ctypes.c_size_t, ctypes.c_int)
-        except (OSError, AttributeError):
-            _libc = False
-    if not _libc:
-        return
-    ptr = t.data_ptr()
-    start = -(-ptr // _HUGE) * _HUGE
-    end = (ptr + t.untyped_storage().nbytes()) // _HUGE * _HUGE
-    if end > start:
-        _libc.madvise(start, end - start, _MADV_HUGEPAGE)  # advice only: failure changes nothing
-
-
-def new_output(like: torch.Tensor, shape) -> torch.Tensor:
-    """An uninitialised result tensor on ``like``'s device and dtype.
-
-    A large CPU allocation comes straight from the OS, and the first write to each 4 KiB page
-    faults: for 4e6 rotated points (48 MB) the faults cost more than the rotation itself
-    (measured: 15 ms of faults against a 3.5 ms copy). Where the kernel runs with transparent huge
-    pages in ``madvise`` mode (the common Linux default), advising the fresh range before the
-    kernel's first write makes that 24 faults instead of 12,000.
-    """
-    t = like.new_empty(shape)
-    if t.nbytes >= HUGE_PAGE_MIN_BYTES and _LINUX and t.device.type == "cpu":
-        _madvise_huge(t)
-    return t
-
-
-_LINUX = sys.platform == "linux"
 
 
 # -------------------------------------------------------------------------------------------
