@@ -3,8 +3,8 @@
 # network. Before it: `bash ../shared/tools/warp-wheel-parts` (the wheel in parts, one device call
 # each, copied to /tmp/wp) and the small wheels the image lacks in .whl/ (roma, plyfile). Then, on
 # the same warm machine:
-#   bash benchmarks/gpu_session.sh test    # the CUDA half of the test suite, log under $OUT
-#   bash benchmarks/gpu_session.sh bench   # python -m benchmarks --device cuda, report under $OUT
+#   QUATBATCH_COMMIT=<sha> bash benchmarks/gpu_session.sh test    # the CUDA tests, log under $OUT
+#   QUATBATCH_COMMIT=<sha> bash benchmarks/gpu_session.sh bench   # the GPU benchmark, under $OUT
 set -uo pipefail
 phase=${1:?usage: gpu_session.sh test|bench [extra benchmark args]}
 shift
@@ -23,7 +23,8 @@ export PYTHONPATH=/tmp/site:${PYTHONPATH:-}
 python3 -m pip install -q --no-index --no-deps --no-build-isolation -e . || exit 5
 nvidia-smi --query-gpu=name,memory.total,driver_version,clocks.max.sm --format=csv | tee "$out/gpu.txt"
 python3 -c "import torch, warp, quatbatch; print('torch', torch.__version__, 'warp', warp.__version__, torch.cuda.get_device_name())" | tee -a "$out/gpu.txt"
-git log -1 --format='commit %H %s' | tee -a "$out/gpu.txt"
+# the device gets a copy of the tree without .git: the caller passes QUATBATCH_COMMIT
+echo "commit ${QUATBATCH_COMMIT:-unknown}" | tee -a "$out/gpu.txt"
 
 case "$phase" in
 test)
