@@ -105,7 +105,10 @@ def warp_device(device: torch.device) -> wp.context.Device:
     dev = _devices.get(device)
     if dev is None:
         ensure_init()
-        dev = _devices[device] = wp.device_from_torch(device)
+        indexed = device
+        if device.type == "cuda" and device.index is None:  # "cuda": the current device
+            indexed = torch.device("cuda", torch.cuda.current_device())
+        dev = _devices[device] = wp.device_from_torch(indexed)
     return dev
 
 
