@@ -6,6 +6,7 @@ with one constructor (never component by component: Warp's adjoints of component
 wrong, warp #1697) from consecutive scalars of a flat array.
 """
 
+import functools
 from typing import Any
 
 import warp as wp
@@ -25,6 +26,7 @@ KIND_SHAPE = {SCALAR: (), VEC3: (3,), QUAT: (4,), MAT33: (3, 3)}
 SCALAR_TYPES = (wp.float32, wp.float64)
 
 
+@functools.cache
 def warp_type(kind: str, scalar: type) -> type:
     """The Warp value type of one element of ``kind`` in the given scalar type."""
     if kind == SCALAR:

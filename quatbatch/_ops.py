@@ -39,11 +39,24 @@ def _batch_shape(t: torch.Tensor, kind: str) -> torch.Size:
 
 
 def broadcast_batch(*shapes: torch.Size) -> torch.Size:
-    """torch.broadcast_shapes, with the common all-equal case answered without it (~10 us)."""
+    """torch.broadcast_shapes, answered in plain Python for concrete shapes: torch's version
+    goes through torch._refs and costs ~10 us, as much as a 64-point rotation. Symbolic shapes
+    (torch.compile's fake tensors) and mismatches go to torch, which also words the error."""
     first = shapes[0]
     if all(s == first for s in shapes[1:]):
         return first
-    return torch.broadcast_shapes(*shapes)
+    rank = max(len(s) for s in shapes)
+    out = [1] * rank
+    for s in shapes:
+        for i, d in enumerate(s, rank - len(s)):
+            if type(d) is not int:
+                return torch.broadcast_shapes(*shapes)
+            if d != 1:
+                if out[i] == 1:
+                    out[i] = d
+                elif out[i] != d:
+                    return torch.broadcast_shapes(*shapes)  # raises, naming the sizes
+    return torch.Size(out)
 
 
 def _coalesce(shape: tuple[int, ...], strides: list[tuple[int, ...]]):
@@ -153,8 +166,11 @@ class Elementwise:
 
 def _elementwise_layout(ins, in_kinds):
     """(batch, n, arrays-builder inputs, ndim) for an elementwise launch."""
-    batch = broadcast_batch(*(_batch_shape(t, k) for t, k in zip(ins, in_kinds)))
+    batches = [_batch_shape(t, k) for t, k in zip(ins, in_kinds)]
+    batch = broadcast_batch(*batches)
     n = math.prod(batch)
+    if all(b == batch for b in batches) and all(t.is_contiguous() for t in ins):  # the common case
+        return batch, n, [t.reshape((n,) + KIND_SHAPE[k]) for t, k in zip(ins, in_kinds)], 1
     ins = [_unit_inner(t, k) for t, k in zip(ins, in_kinds)]
     same = all(_batch_shape(t, k) == batch and t.is_contiguous() for t, k in zip(ins, in_kinds))
     if same:
@@ -310,9 +326,11 @@ def _rotation_layout(op: torch.Tensor, points: torch.Tensor, op_kind: str) -> _R
     op_batch, point_batch = _batch_shape(op, op_kind), points.shape[:-1]
     if op_batch == point_batch and op.is_contiguous() and points.is_contiguous():  # the common case first
         return _RotationLayout("paired", tuple(point_batch), points.numel() // 3, op, points)
+    size = KIND_SIZE[op_kind]
+    if op.numel() == size and len(op_batch) <= len(point_batch) and points.is_contiguous():  # the next one
+        return _RotationLayout("shared", tuple(point_batch), points.numel() // 3, op.reshape(size), points)
     batch = tuple(broadcast_batch(op_batch, point_batch))
     n = math.prod(batch)
-    size = KIND_SIZE[op_kind]
     op, points = _unit_inner(op, op_kind), _unit_inner(points, VEC3)
     if op.numel() == size and points.shape[:-1] == batch and points.is_contiguous():
         return _RotationLayout("shared", batch, n, op.contiguous(), points)

@@ -135,24 +135,29 @@ def _element_dims(wp_type) -> int:
     return len(getattr(wp_type, "_shape_", ()))
 
 
+#: how an array argument's descriptor is rewritten per call (the third field of the tuples below)
+GENERAL, FLAT, ROWS = 0, 1, 2
+
+
 def flat(t: torch.Tensor) -> tuple:
     """A kernel argument: the 1-D scalar array over the storage a tensor reads (its span, for a
     strided tensor), for the flat-array kernels."""
     if not t.is_contiguous():
         span = 1 + sum((s - 1) * st for s, st in zip(t.shape, t.stride()) if s > 0)
         t = t.as_strided((span,), (1,))
-    return (t, scalar_type(t.dtype), True)
+    return (t, scalar_type(t.dtype), FLAT)
 
 
 def typed(t: torch.Tensor, wp_type) -> tuple:
     """A kernel argument: ``t`` as an array of Warp ``wp_type`` elements (its trailing
     dimensions are the element), with its own strides (0 along broadcast dimensions)."""
-    return (t, wp_type, False)
+    rows = t.dim() == 1 + _element_dims(wp_type) and t.is_contiguous()
+    return (t, wp_type, ROWS if rows else GENERAL)
 
 
 def _warp_array(arg) -> wp.array:
-    t, wp_type, is_flat = arg
-    return wp.from_torch(t.reshape(-1) if is_flat else t, dtype=wp_type, requires_grad=False)
+    t, wp_type, mode = arg
+    return wp.from_torch(t.reshape(-1) if mode == FLAT else t, dtype=wp_type, requires_grad=False)
 
 
 # -------------------------------------------------------------------------------------------
@@ -183,13 +188,16 @@ class _Command:
         self.n_arrays = len(arrays)
         self.values = None  # the list of values last packed
         self.dim = None
-        self.slots = []  # (adjoint, index, descriptor struct installed there, is_flat)
+        self.slots = []  # (adjoint, index, descriptor struct installed there, mode)
         for adjoint, group in ((False, arrays), (True, adj_arrays or ())):
             for i, a in enumerate(group):
                 d = _array_t()
-                if a[2]:  # flat arrays: 1-D and contiguous, only pointer and length change
+                if a[2] == FLAT:  # 1-D, contiguous: only the pointer and the length change
                     d.ndim = 1
                     d.strides[0] = a[0].element_size()
+                elif a[2] == ROWS:  # contiguous elements, one per row: likewise
+                    d.ndim = 1
+                    d.strides[0] = a[0].stride(0) * a[0].element_size()
                 self.cmd.set_param_at_index_from_ctype(i, d, adjoint=adjoint)
                 self.slots.append((adjoint, i, d, a[2]))
         self.cpu_call = self._direct_cpu_call(adj_arrays is not None) if wdev.is_cpu else None
@@ -225,11 +233,16 @@ class _Command:
 
     def bind(self, arrays, values, adj_arrays, dim):
         """Point the command at this call's arrays, values and thread count."""
-        for adjoint, i, d, is_flat in self.slots:
-            t, wp_type, _ = adj_arrays[i] if adjoint else arrays[i]
+        for adjoint, i, d, recorded in self.slots:
+            t, wp_type, mode = adj_arrays[i] if adjoint else arrays[i]
             d.data = t.data_ptr()
-            if is_flat:
+            if mode == recorded == FLAT:  # a flat kernel's argument: only the length changes
                 d.shape[0] = t.numel()
+                continue
+            if mode == ROWS:  # contiguous rows of one element each (the row stride may differ)
+                d.ndim = 1
+                d.shape[0] = t.shape[0]
+                d.strides[0] = t.stride(0) * t.element_size()
                 continue
             nd = t.dim() - _element_dims(wp_type)
             item = t.element_size()
@@ -281,10 +294,10 @@ def _slice(arg, k, s, m):
     """The part of an array argument that threads [s, s + m) own, k leading entries each."""
     if k is None:
         return arg
-    t, wp_type, is_flat = arg
-    if is_flat:  # flat arguments may be handed over unflattened: k counts scalars
+    t, wp_type, mode = arg
+    if mode == FLAT:  # flat arguments may be handed over unflattened: k counts scalars
         t = t.reshape(-1)
-    return (t[s * k : (s + m) * k], wp_type, is_flat)
+    return (t[s * k : (s + m) * k], wp_type, mode)
 
 
 def launch(
