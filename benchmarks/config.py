@@ -40,7 +40,8 @@ class Config:
     """
 
     device: str = "cpu"
-    sizes: tuple[int, ...] = (1_000, 3_000, 10_000, 30_000, 100_000, 300_000, 1_000_000, 4_000_000, 10_000_000)
+    # one size a decade (plus the reference 4e6) keeps the default run to a few minutes on two cores
+    sizes: tuple[int, ...] = (1_000, 10_000, 100_000, 1_000_000, 4_000_000, 10_000_000)
     latency_sizes: tuple[int, ...] = (64, 1024)
     dtypes: tuple[str, ...] = ("float32", "float64")
     repeats: int = 9
