@@ -39,6 +39,21 @@ from .inputs import Inputs
 
 METHODS = ("sandwich", "rodrigues", "matrix")
 
+#: the groups, in the order the report's tables and the bar chart list them
+GROUP_ORDER = (
+    "form",
+    "out",
+    "peer",
+    "shared",
+    "shared-peer",
+    "grad",
+    "grad-peer",
+    "threads",
+    "codegen",
+    "compose",
+    "reference",
+)
+
 
 @dataclass(frozen=True)
 class Case:

@@ -7,22 +7,10 @@ from collections import defaultdict
 
 import quatbatch as qb
 
-from .cases import METHODS
+from .cases import GROUP_ORDER, METHODS
 from .targets import Lookup
 
-_GROUP_ORDER = [
-    "form",
-    "out",
-    "peer",
-    "shared",
-    "shared-peer",
-    "grad",
-    "grad-peer",
-    "threads",
-    "codegen",
-    "compose",
-    "reference",
-]
+_GROUP_ORDER = list(GROUP_ORDER)
 _GROUP_TITLE = {
     "form": "quatbatch, one quaternion per point",
     "out": "quatbatch into out= (allocated once)",

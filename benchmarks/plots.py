@@ -16,6 +16,8 @@ matplotlib.use("Agg")  # before pyplot: files only, no display
 
 import matplotlib.pyplot as plt
 
+from .cases import GROUP_ORDER
+
 #: panels: (title, case groups, floor name)
 PANELS = (
     ("one quaternion per point", ("form", "peer"), "floor/7r3w"),
@@ -132,19 +134,7 @@ def _grid(doc, key: str, path: Path) -> Path:
 def _bars(doc, path: Path) -> Path | None:
     n = doc["targets"]["n"]
     dtypes = doc["config"]["dtypes"]
-    groups_order = [
-        "form",
-        "out",
-        "peer",
-        "shared",
-        "shared-peer",
-        "grad",
-        "grad-peer",
-        "threads",
-        "codegen",
-        "compose",
-        "reference",
-    ]
+    groups_order = list(GROUP_ORDER)
     fig, axes = plt.subplots(1, len(dtypes), figsize=(8 * len(dtypes), 9), squeeze=False, constrained_layout=True)
     any_bar = False
     for col, dtype in enumerate(dtypes):

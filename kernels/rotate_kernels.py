@@ -112,6 +112,35 @@ def _offsets_func(layout: str, operator_size: int):
     raise ValueError(f"unknown layout {layout!r}")
 
 
+def _operator_func(operator: str, layout: str, inverse: bool):
+    """A @wp.func (op, p, start, shape, op_strides, point_strides) -> (point index p, the operator
+    of point p, inverted if ``inverse``, and the point's offset): the part the forward and
+    backward kernels share. Only the strided layout offsets p by ``start`` (see the module doc)."""
+    load_op = FLAT_LOAD[operator]
+    invert = INVERT[operator]
+    offsets = _offsets_func(layout, KIND_SIZE[operator])
+
+    @wp.func
+    def operator_of_point(
+        op: wp.array(dtype=Any),
+        tid: int,
+        start: int,
+        shape: wp.vec4i,
+        op_strides: wp.vec4i,
+        point_strides: wp.vec4i,
+    ):
+        p = tid
+        if wp.static(layout == "strided"):
+            p = tid + start
+        o, v = offsets(p, shape, op_strides, point_strides)
+        a = load_op(op, o)
+        if wp.static(inverse):
+            a = invert(a)
+        return p, a, v
+
+    return operator_of_point
+
+
 def _flat_overloads(kernel, n_arrays: int):
     for scalar in SCALAR_TYPES:
         wp.overload(kernel, [wp.array(dtype=scalar)] * n_arrays + [int, wp.vec4i, wp.vec4i, wp.vec4i])
@@ -123,9 +152,7 @@ def rotation_kernel(form: str, layout: str, inverse: bool) -> wp.Kernel:
     (the frame rotation q^-1 v q is the active rotation by q*)."""
     spec = FORMS[form]
     apply = spec.apply
-    load_op = FLAT_LOAD[spec.operator]
-    invert = INVERT[spec.operator]
-    offsets = _offsets_func(layout, KIND_SIZE[spec.operator])
+    operator_of_point = _operator_func(spec.operator, layout, inverse)
 
     @wp.kernel(enable_backward=False, module="unique")
     def rotate_points(
@@ -137,13 +164,7 @@ def rotation_kernel(form: str, layout: str, inverse: bool) -> wp.Kernel:
         op_strides: wp.vec4i,
         point_strides: wp.vec4i,
     ):
-        p = wp.tid()
-        if wp.static(layout == "strided"):
-            p = p + start
-        o, v = offsets(p, shape, op_strides, point_strides)
-        a = load_op(op, o)
-        if wp.static(inverse):
-            a = invert(a)
+        p, a, v = operator_of_point(op, wp.tid(), start, shape, op_strides, point_strides)
         store_vec3(out, 3 * p, apply(a, load_vec3(points, v)))
 
     _flat_overloads(rotate_points, 3)
@@ -159,11 +180,10 @@ def rotation_backward_kernel(
     spec = FORMS[form]
     apply = spec.apply
     operator_grad = spec.operator_grad
-    load_op = FLAT_LOAD[spec.operator]
     store_op = FLAT_STORE[spec.operator]
     invert = INVERT[spec.operator]
     size = KIND_SIZE[spec.operator]
-    offsets = _offsets_func(layout, size)
+    operator_of_point = _operator_func(spec.operator, layout, inverse)
 
     @wp.kernel(enable_backward=False, module="unique")
     def rotate_points_backward(
@@ -177,13 +197,7 @@ def rotation_backward_kernel(
         op_strides: wp.vec4i,
         point_strides: wp.vec4i,
     ):
-        p = wp.tid()
-        if wp.static(layout == "strided"):
-            p = p + start
-        o, v = offsets(p, shape, op_strides, point_strides)
-        a = load_op(op, o)
-        if wp.static(inverse):
-            a = invert(a)
+        p, a, v = operator_of_point(op, wp.tid(), start, shape, op_strides, point_strides)
         g = load_vec3(grad_out, 3 * p)
         gv = apply(invert(a), g)
         if wp.static(need_points):
