@@ -17,6 +17,11 @@ Groups (they decide the report's tables and plot panels):
 * ``threads``: the default method on one CPU thread (``qb.set_num_threads(1)``, restored after
   every call);
 * ``compose``: composing rotations, quaternion product vs 3x3 matrix product;
+* ``half``: quatbatch's forms on float16 (and one bfloat16) storage, computed in float32 inside
+  the kernel: half the bytes of float32 (float32 blocks only; the floor is the half bytes);
+* ``graph``: small batches replayed from a CUDA graph (``torch.cuda.CUDAGraph``), quatbatch and
+  the plain-torch peers alike, against the same calls launched one by one (CUDA only, the
+  small-batch suite only);
 * ``reference``: what a fresh output costs by itself (allocation and first write), for reading
   the others.
 
@@ -51,6 +56,8 @@ GROUP_ORDER = (
     "threads",
     "codegen",
     "compose",
+    "half",
+    "graph",
     "reference",
 )
 
@@ -68,6 +75,8 @@ class Case:
         tier: ``"all"`` or ``"slow"`` (fewer sizes).
         devices: where it can run.
         latency: also measured in the small-batch suite.
+        sweep: measured in the size sweep (False: the small-batch suite only).
+        dtypes: the block dtypes it runs in (None: every dtype of the run).
         reference: what its output should equal, for the accuracy table: ``"per_point"``
             (rotation by ``inputs.q``), ``"shared"`` (by ``inputs.q_shared``), ``"axis_angle"``;
             None: not a rotated-points output.
@@ -82,6 +91,8 @@ class Case:
     tier: str = "all"
     devices: tuple[str, ...] = ("cpu", "cuda")
     latency: bool = False
+    sweep: bool = True
+    dtypes: tuple[str, ...] | None = None
     reference: str | None = None
     note: str = ""
 
@@ -487,7 +498,7 @@ def _codegen(variant: str):
         elif variant == "start-offset":
             kernel, dim, args = wk.rodrigues_start_offset, x.n, [flat(x.q), flat(x.points), flat(out), 0]
         else:  # the library's kernel, as qb.rotate launches it on each CPU thread's slice
-            kernel, dim = rotation_kernel("rodrigues", "paired", False), x.n
+            kernel, dim = rotation_kernel("rodrigues", "paired", False, scalar), x.n
             args = [flat(x.q), flat(x.points), flat(out), 0, wp.vec4i(1, 1, 1, 1), wp.vec4i(), wp.vec4i()]
         cmd = wp.launch(kernel, dim=dim, inputs=args, device="cpu", record_tape=False, record_cmd=True)
         return cmd.launch
@@ -513,6 +524,110 @@ for _variant, _label in CODEGEN_VARIANTS.items():
             note="one launch on one thread, output allocated beforehand: only the generated loop differs"
             if _variant == "library"
             else "",
+        )
+    )
+
+
+# ------------------------------------------------------------------------------------------
+# Half-precision storage (float32 blocks): the same rotation on half the bytes
+# ------------------------------------------------------------------------------------------
+
+
+def _half(method: str, dtype: torch.dtype):
+    def build(x: Inputs):
+        q, v = x.q.to(dtype), x.points.to(dtype)
+        return lambda: qb.rotate(q, v, method=method)
+
+    return build
+
+
+for _m in METHODS:
+    register(
+        Case(
+            f"half/{_m}",
+            f"qb.rotate {_m}, float16 storage",
+            "half",
+            _half(_m, torch.float16),
+            floor.HALF_FORWARD,
+            dtypes=("float32",),
+            note="float16 q and points, computed in float32 in the kernel, float16 result; floor: the half bytes"
+            if _m == "sandwich"
+            else "",
+        )
+    )
+register(
+    Case(
+        f"half/bfloat16-{qb.DEFAULT_METHOD}",
+        f"qb.rotate {qb.DEFAULT_METHOD}, bfloat16 storage",
+        "half",
+        _half(qb.DEFAULT_METHOD, torch.bfloat16),
+        floor.HALF_FORWARD,
+        dtypes=("float32",),
+    )
+)
+
+# ------------------------------------------------------------------------------------------
+# CUDA graphs: what replaying a captured call changes for small batches
+# ------------------------------------------------------------------------------------------
+
+
+def _captured(fn):
+    """``fn`` captured once into a CUDA graph (after a warm-up on a side stream, torch's recipe);
+    the timed call replays it."""
+    side = torch.cuda.Stream()
+    side.wait_stream(torch.cuda.current_stream())
+    with torch.cuda.stream(side):
+        fn()  # builds kernels and records quatbatch's launch commands outside the capture
+    torch.cuda.current_stream().wait_stream(side)
+    graph = torch.cuda.CUDAGraph()
+    with torch.cuda.graph(graph):
+        fn()
+    return graph.replay
+
+
+def _graph_rotate(x: Inputs):
+    q, v = x.q, x.points
+    out = torch.empty_like(v)
+    return _captured(lambda: qb.rotate(q, v, out=out))
+
+
+def _graph_grad(x: Inputs):
+    q, v, g = x.q_leaf, x.points_leaf, x.grad_out
+    return _captured(lambda: torch.autograd.grad(qb.rotate(q, v), (q, v), g))
+
+
+def _graph_peer(peer):
+    def build(x: Inputs):
+        q, v = x.q, x.points
+        return _captured(lambda: peer(q, v))
+
+    return build
+
+
+for _name, _label, _build in (
+    (f"graph/{qb.DEFAULT_METHOD}", f"qb.rotate {qb.DEFAULT_METHOD} into out=, CUDA graph replay", _graph_rotate),
+    (
+        f"graph/grad-{qb.DEFAULT_METHOD}",
+        f"qb.rotate {qb.DEFAULT_METHOD}, forward + backward, CUDA graph replay",
+        _graph_grad,
+    ),
+    ("graph/isaaclab-style", "Isaac-Lab-style quat_apply, CUDA graph replay", _graph_peer(peers.isaaclab_quat_apply)),
+    (
+        "graph/pytorch3d-style",
+        "pytorch3d-style quaternion_apply, CUDA graph replay",
+        _graph_peer(peers.pytorch3d_quaternion_apply),
+    ),
+):
+    register(
+        Case(
+            _name,
+            _label,
+            "graph",
+            _build,
+            floor.FORWARD_BACKWARD if "grad" in _name else floor.FORWARD,
+            devices=("cuda",),
+            latency=True,
+            sweep=False,
         )
     )
 

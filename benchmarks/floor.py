@@ -29,16 +29,16 @@ class Traffic:
         working_set: distinct scalars per point the case touches (inputs, outputs, gradients).
     """
 
-    passes: tuple[tuple[int, int], ...]
-    working_set: int
+    passes: tuple[tuple[float, float], ...]
+    working_set: float
 
     def bytes_per_point(self, itemsize: int) -> int:
         """Bytes moved per point over all passes (read plus written)."""
-        return sum(r + w for r, w in self.passes) * itemsize
+        return round(sum(r + w for r, w in self.passes) * itemsize)
 
     def working_set_bytes(self, n: int, itemsize: int) -> int:
         """Bytes of memory the case touches for ``n`` points."""
-        return self.working_set * n * itemsize
+        return round(self.working_set * n * itemsize)
 
     def copy_elements(self, n: int) -> tuple[int, ...]:
         """Elements each pass's copy moves one way (half the pass's scalars, rounded once over the
@@ -50,6 +50,9 @@ class Traffic:
 FORWARD = Traffic(((7, 3),), 10)
 #: rotate_axis_angle: axis (3) + angle (1) + point (3) read, rotated point (3) written
 AXIS_ANGLE = Traffic(((7, 3),), 10)
+#: one quaternion per point in half-precision storage, counted in the float32 scalars of a
+#: float32 block (half cases run there only): half the bytes of FORWARD
+HALF_FORWARD = Traffic(((3.5, 1.5),), 5)
 #: one quaternion shared by all points: the points (3) read, the rotated points (3) written
 SHARED = Traffic(((3, 3),), 6)
 #: the matrix form with R built beforehand: R (9) + point (3) read, rotated point (3) written

@@ -22,6 +22,8 @@ _GROUP_TITLE = {
     "threads": "quatbatch, one thread",
     "codegen": "one rotation compiled four ways (one thread, output allocated beforehand)",
     "compose": "composing rotations",
+    "half": "quatbatch, half-precision storage (computed in float32)",
+    "graph": "small batches replayed from a CUDA graph",
     "reference": "reference",
 }
 

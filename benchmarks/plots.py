@@ -24,7 +24,7 @@ PANELS = (
     ("one shared quaternion", ("shared", "shared-peer"), "floor/3r3w"),
     ("forward + backward", ("grad", "grad-peer"), "floor/7r3w+10r7w"),
 )
-_LIBRARY = {"form", "out", "shared", "grad", "threads"}
+_LIBRARY = {"form", "out", "shared", "grad", "threads", "half", "graph"}
 _GROUP_COLOR = {
     "form": "tab:blue",
     "out": "tab:blue",
@@ -36,6 +36,8 @@ _GROUP_COLOR = {
     "threads": "tab:cyan",
     "codegen": "tab:red",
     "compose": "tab:gray",
+    "half": "tab:blue",
+    "graph": "tab:purple",
     "reference": "tab:brown",
 }
 

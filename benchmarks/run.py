@@ -97,11 +97,15 @@ def plan(config: Config, selected: list[cases.Case]) -> list[tuple[str, str, int
     blocks = []
     for dtype in config.dtypes:
         for n in config.sizes:
-            cs = [c for c in selected if n in sizes_for(config, c.tier, "sweep")]
+            cs = [
+                c
+                for c in selected
+                if c.sweep and n in sizes_for(config, c.tier, "sweep") and (c.dtypes is None or dtype in c.dtypes)
+            ]
             if cs:
                 blocks.append(("sweep", dtype, n, cs))
     for n in config.latency_sizes:
-        cs = [c for c in selected if c.latency]
+        cs = [c for c in selected if c.latency and (c.dtypes is None or config.dtypes[0] in c.dtypes)]
         if cs:
             blocks.append(("latency", config.dtypes[0], n, cs))
     return blocks
@@ -326,12 +330,15 @@ def run(config: Config, progress: bool = True) -> dict:
 def _codegen_counts(selected) -> list[dict]:
     """SIMD instruction counts of the kernels behind the codegen cases (their modules are loaded
     by now, having run)."""
+    import warp as wp
+
     from quatbatch.kernels.rotate_kernels import rotation_kernel
 
     from . import warp_kernels as wk
 
     kernels = {
-        "codegen/library": rotation_kernel("rodrigues", "paired", False),
+        # the float32 build: the codegen cases count instructions of the first dtype's kernels
+        "codegen/library": rotation_kernel("rodrigues", "paired", False, wp.float32),
         "codegen/start-offset": wk.rodrigues_start_offset,
         "codegen/blocked-8": wk.rodrigues_blocked,
         "codegen/vec-typed": wk.rodrigues_vec_typed,

@@ -20,7 +20,8 @@ Readings of the issue's wording, stated once here and in the report:
 On CUDA (``--device cuda``, the GPU issue) the bounds differ and are evaluated at N = 3.2e7: the
 fastest method at 0.8 of the copy floor; every method at least 5x faster than the fastest
 plain-torch peer; one shared quaternion at 0.8 of its floor and at least as fast as
-``points @ R.T``; forward + backward within 4x. The Warp-builtin, roma and small-batch rows
+``points @ R.T``; forward + backward within 3x; float16 storage at least 1.6x faster than
+float32 (the fastest method of each). The Warp-builtin, roma, small-batch and CUDA-graph rows
 are shown there for information.
 """
 
@@ -45,6 +46,7 @@ BOUNDS = {
         "shared_vs_matmul": (1.0, None),
         "backward_ratio": (4.0, None),
         "small_batch": (0.5, None),
+        "half_speedup": (None, None),
     },
     "cuda": {
         "fastest_efficiency": (0.8, None),
@@ -53,8 +55,9 @@ BOUNDS = {
         "vs_plain_torch": (5.0, None),
         "shared_efficiency": (0.8, None),
         "shared_vs_matmul": (1.0, None),
-        "backward_ratio": (4.0, None),
+        "backward_ratio": (3.0, None),
         "small_batch": (None, None),
+        "half_speedup": (1.6, None),
     },
 }
 
@@ -295,6 +298,40 @@ def evaluate(
                 small,
             )
         )
+
+    # CUDA graphs at the small sizes: the replayed call against the same call launched directly
+    t_graph = look.time(f"graph/{qb.DEFAULT_METHOD}", small, suite="latency") if small else None
+    t_graph_peer = min(
+        (t for t in (look.time(f"graph/{p.split('/')[1]}", small, suite="latency") for p in PURE_TORCH) if t),
+        default=None,
+    )
+    rows.append(
+        _row(
+            "graph_speedup",
+            f"qb.rotate on {small} points: launched directly / replayed from a CUDA graph (information)",
+            t_qb / t_graph if t_qb and t_graph else None,
+            ">=",
+            None,
+            f"{t_qb * 1e6:.1f} us direct, {t_graph * 1e6:.1f} us replayed; fastest plain-torch peer replayed: "
+            + (f"{t_graph_peer * 1e6:.1f} us" if t_graph_peer else "not measured")
+            if t_qb and t_graph
+            else "not measured",
+            small,
+        )
+    )
+
+    best_half, t_half = _fastest(look, [f"half/{m}" for m in METHODS], n)
+    rows.append(
+        _row(
+            "half_speedup",
+            "float16 storage vs float32, fastest method of each, per-point quaternions: speed-up",
+            t_best / t_half if t_best and t_half else None,
+            ">=",
+            bounds["half_speedup"][0],
+            f"{best_half} vs {best}" if best_half and best else "not measured",
+            n,
+        )
+    )
 
     t1 = look.time(f"threads/{qb.DEFAULT_METHOD}@1", n)
     tn = look.time(default, n)

@@ -42,7 +42,7 @@ from .rotation import (
     rotate_sandwich_unit,
     sandwich_unit_grad,
 )
-from .types import FLAT_LOAD, FLAT_STORE, KIND_SIZE, MAT33, QUAT, SCALAR_TYPES, load_vec3, store_vec3
+from .types import FLAT_LOAD, FLAT_STORE, KIND_SIZE, MAT33, QUAT, load_vec3, store_vec3
 
 
 @wp.func
@@ -141,15 +141,16 @@ def _operator_func(operator: str, layout: str, inverse: bool):
     return operator_of_point
 
 
-def _flat_overloads(kernel, n_arrays: int):
-    for scalar in SCALAR_TYPES:
-        wp.overload(kernel, [wp.array(dtype=scalar)] * n_arrays + [int, wp.vec4i, wp.vec4i, wp.vec4i])
+def _flat_overload(kernel, n_arrays: int, scalar) -> None:
+    # one overload per kernel object: a float32 call builds float32 code only
+    wp.overload(kernel, [wp.array(dtype=scalar)] * n_arrays + [int, wp.vec4i, wp.vec4i, wp.vec4i])
 
 
 @kernel_factory
-def rotation_kernel(form: str, layout: str, inverse: bool) -> wp.Kernel:
+def rotation_kernel(form: str, layout: str, inverse: bool, scalar) -> wp.Kernel:
     """out[p] = apply(operator, point) for every point p, the operator inverted if ``inverse``
-    (the frame rotation q^-1 v q is the active rotation by q*)."""
+    (the frame rotation q^-1 v q is the active rotation by q*); ``scalar`` is the arrays' Warp
+    type (float16 and bfloat16 are computed in float32, see ``types.widen``)."""
     spec = FORMS[form]
     apply = spec.apply
     operator_of_point = _operator_func(spec.operator, layout, inverse)
@@ -167,13 +168,13 @@ def rotation_kernel(form: str, layout: str, inverse: bool) -> wp.Kernel:
         p, a, v = operator_of_point(op, wp.tid(), start, shape, op_strides, point_strides)
         store_vec3(out, 3 * p, apply(a, load_vec3(points, v)))
 
-    _flat_overloads(rotate_points, 3)
+    _flat_overload(rotate_points, 3, scalar)
     return rotate_points
 
 
 @kernel_factory
 def rotation_backward_kernel(
-    form: str, layout: str, inverse: bool, need_operator: bool, need_points: bool
+    form: str, layout: str, inverse: bool, need_operator: bool, need_points: bool, scalar
 ) -> wp.Kernel:
     """Per-point gradients of ``rotation_kernel``: dL/dv = R^T g (the same form with the operator
     inverted) and dL/d(operator) from the form's gradient function, each written only if needed."""
@@ -208,5 +209,5 @@ def rotation_backward_kernel(
                 ga = invert(ga)
             store_op(grad_op, wp.static(size) * p, ga)
 
-    _flat_overloads(rotate_points_backward, 5)
+    _flat_overload(rotate_points_backward, 5, scalar)
     return rotate_points_backward

@@ -10,6 +10,9 @@ from collections.abc import Sequence
 import torch
 
 SUPPORTED_DTYPES = (torch.float32, torch.float64)
+#: half-precision storage, accepted where ``half=True`` (the point transforms): computed in float32
+#: inside the kernel, returned in the input's dtype
+HALF_DTYPES = (torch.float16, torch.bfloat16)
 METHODS = ("sandwich", "rodrigues", "matrix")
 
 _TRAILING_TEXT = {(): "(...)", (3,): "(..., 3)", (4,): "(..., 4)", (3, 3): "(..., 3, 3)"}
@@ -23,19 +26,22 @@ def _autocast_dtype(device_type: str):
         return None
 
 
-def tensor(name: str, value, trailing: tuple[int, ...]) -> torch.Tensor:
-    """``value`` as a float32/float64 tensor whose shape ends in ``trailing``, or a typed error.
+def tensor(name: str, value, trailing: tuple[int, ...], *, half: bool = False) -> torch.Tensor:
+    """``value`` as a float tensor whose shape ends in ``trailing``, or a typed error.
 
-    Inside an autocast region, half and bfloat16 inputs are computed in float32 (the kernels'
-    narrowest type), and the result is float32.
+    float32 and float64 everywhere; float16 and bfloat16 storage where ``half`` (the point
+    transforms, which compute in float32 and return the input's dtype). Inside an autocast
+    region, half and bfloat16 inputs are computed in float32 and the result is float32
+    (autocast's rule for precision-sensitive ops), ``half`` or not.
     """
     if not isinstance(value, torch.Tensor):
         raise TypeError(f"Expected `{name}` to be a torch.Tensor, got {type(value).__name__}.")
     if value.dtype not in SUPPORTED_DTYPES:
-        if value.dtype in (torch.float16, torch.bfloat16) and _autocast_dtype(value.device.type) is not None:
+        if value.dtype in HALF_DTYPES and _autocast_dtype(value.device.type) is not None:
             value = value.float()
-        else:
-            raise TypeError(f"Expected `{name}` to be float32 or float64, got {value.dtype}.")
+        elif not (half and value.dtype in HALF_DTYPES):
+            allowed = "float16, bfloat16, float32 or float64" if half else "float32 or float64"
+            raise TypeError(f"Expected `{name}` to be {allowed}, got {value.dtype}.")
     k = len(trailing)
     if value.dim() < k or tuple(value.shape[value.dim() - k :]) != trailing:
         raise ValueError(f"Expected `{name}` to have shape {_TRAILING_TEXT[trailing]}, got {tuple(value.shape)}.")

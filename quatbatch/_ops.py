@@ -411,12 +411,15 @@ def rotate_forward(
     if lay.n == 0:
         return out
     op_src, kernel_form, op_kind = lay.op, form, spec.operator
-    if lay.layout == "shared" and form in ("matrix", "matrix_unit"):
-        # One quaternion for every point: build its matrix once, then apply that matrix.
+    scalar = rt.scalar_type(points.dtype)
+    if lay.layout == "shared" and form in ("matrix", "matrix_unit") and scalar in (wp.float32, wp.float64):
+        # One quaternion for every point: build its matrix once, then apply that matrix. (Not
+        # for half-precision storage: a float16 matrix would round R before it is applied, and
+        # the per-point kernel builds R in float32.)
         to_matrix = SPECS["to_matrix_unit" if form == "matrix_unit" else "to_matrix"]
         op_src = _launch_elementwise(to_matrix, [op_src.reshape(1, 4)])[0]
         kernel_form, op_kind = "apply_matrix", MAT33
-    kernel = rotation_kernel(kernel_form, lay.layout, inverse)
+    kernel = rotation_kernel(kernel_form, lay.layout, inverse, scalar)
     split, start = _split(lay.layout, KIND_SIZE[op_kind], 3, 3)
     values = _layout_values(lay)
     if lay.n <= _MAX_FLAT // KIND_SIZE[op_kind]:  # one piece: the common case, without _pieces
@@ -445,7 +448,7 @@ def rotate_backward(
     grad_op = op.new_empty(lay.batch + op_shape) if need_op else op.new_empty(0)
     grad_points = points.new_empty(lay.batch + (3,)) if need_points else points.new_empty(0)
     if lay.n > 0 and (need_op or need_points):
-        kernel = rotation_backward_kernel(form, lay.layout, inverse, need_op, need_points)
+        kernel = rotation_backward_kernel(form, lay.layout, inverse, need_op, need_points, rt.scalar_type(points.dtype))
         # incoming gradients are often expanded (the gradient of a .sum()): one contiguous copy
         g = grad.expand(lay.batch + (3,)).contiguous().view(-1, 3)
         gop = grad_op.view((-1,) + op_shape) if need_op else grad_op

@@ -40,8 +40,8 @@ def _rotation_inputs(q, points, method, assume_unit):
         and q.device == points.device
     ):
         return q, points, form
-    q = _checks.tensor("q", q, (4,))
-    points = _checks.tensor("points", points, (3,))
+    q = _checks.tensor("q", q, (4,), half=True)
+    points = _checks.tensor("points", points, (3,), half=True)
     _checks.same_dtype_device([("q", q), ("points", points)])
     _checks.broadcast([("q", q.shape[:-1]), ("points", points.shape[:-1])])
     return q, points, _form_name(_checks.method(method), _checks.flag("assume_unit", assume_unit))
@@ -158,8 +158,8 @@ def apply_matrix(matrix: torch.Tensor, points: torch.Tensor, *, out: torch.Tenso
     Raises:
         ValueError, TypeError: as :func:`rotate`.
     """
-    matrix = _checks.tensor("matrix", matrix, (3, 3))
-    points = _checks.tensor("points", points, (3,))
+    matrix = _checks.tensor("matrix", matrix, (3, 3), half=True)
+    points = _checks.tensor("points", points, (3,), half=True)
     _checks.same_dtype_device([("matrix", matrix), ("points", points)])
     _checks.broadcast([("matrix", matrix.shape[:-2]), ("points", points.shape[:-1])])
     if out is not None:

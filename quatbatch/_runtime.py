@@ -126,8 +126,17 @@ def warp_stream(device: torch.device) -> wp.Stream | None:
     return stream
 
 
+#: torch dtype -> the Warp scalar type of its storage
+_SCALAR_TYPES = {
+    torch.float32: wp.float32,
+    torch.float64: wp.float64,
+    torch.float16: wp.float16,
+    torch.bfloat16: wp.bfloat16,
+}
+
+
 def scalar_type(dtype: torch.dtype):
-    return wp.float64 if dtype == torch.float64 else wp.float32
+    return _SCALAR_TYPES[dtype]
 
 
 def _element_dims(wp_type) -> int:

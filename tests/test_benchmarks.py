@@ -254,9 +254,21 @@ def test_case_names_unique_and_selectable():
     assert "peer/scipy" not in {c.name for c in cases.select("cuda")}
 
 
-@pytest.mark.parametrize("case", cases.CASES, ids=lambda c: c.name)
-def test_every_case_runs_on_tiny_inputs(case):
-    x = Inputs(8, torch.float64, torch.device("cpu"), seed=0)
+_CASE_DEVICES = [pytest.param(c, "cpu", id=f"{c.name}-cpu") for c in cases.CASES if "cpu" in c.devices] + [
+    pytest.param(
+        c,
+        "cuda",
+        id=f"{c.name}-cuda",
+        marks=pytest.mark.skipif(not torch.cuda.is_available(), reason="no CUDA device"),
+    )
+    for c in cases.CASES
+    if "cuda" in c.devices
+]
+
+
+@pytest.mark.parametrize(("case", "device"), _CASE_DEVICES)
+def test_every_case_runs_on_tiny_inputs(case, device):
+    x = Inputs(8, torch.float64, torch.device(device), seed=0)
     out = case.build(x)()
     if case.reference is not None:
         assert tuple(np.shape(out.detach() if isinstance(out, torch.Tensor) else out)) == (8, 3)

@@ -68,3 +68,65 @@ def test_gradients_on_the_side_stream():
     qc = q.detach().cpu().requires_grad_()
     qb.rotate(qc, v.cpu()).pow(2).sum().backward()
     torch.testing.assert_close(q.grad.cpu(), qc.grad)
+
+
+def _captured(fn):
+    """``fn`` captured into a CUDA graph after a warm-up on a side stream (torch's recipe: the
+    warm-up builds the Warp module and records quatbatch's launch command outside the capture)."""
+    side = torch.cuda.Stream()
+    side.wait_stream(torch.cuda.current_stream())
+    with torch.cuda.stream(side):
+        fn()
+    torch.cuda.current_stream().wait_stream(side)
+    graph = torch.cuda.CUDAGraph()
+    with torch.cuda.graph(graph):
+        result = fn()
+    return graph, result
+
+
+@pytest.mark.parametrize("method", ["sandwich", "rodrigues", "matrix"])
+@pytest.mark.parametrize("n", [64, 100_000])
+def test_cuda_graph_capture_and_replay(method, n):
+    """A captured qb.rotate replays on new values copied into the same tensors (both into out=
+    and into a fresh output, which the graph's private pool keeps)."""
+    q, v = _inputs(n)
+    out = torch.empty_like(v)
+    one = q[:1].clone()
+
+    def step():
+        qb.rotate(q, v, method=method, out=out)
+        return qb.rotate(q, v, method=method), qb.rotate_frame(one, v, method=method)
+
+    graph, (fresh, frame) = _captured(step)
+    q2, v2 = _inputs(n)
+    q2, v2 = q2.flip(0).contiguous(), (3 * v2).contiguous()
+    q.copy_(q2)
+    v.copy_(v2)
+    one.copy_(q2[:1])
+    graph.replay()
+    torch.cuda.synchronize()
+    expected = qb.rotate(q2.cpu(), v2.cpu(), method=method).cuda()
+    torch.testing.assert_close(out, expected, rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(fresh, expected, rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(
+        frame, qb.rotate_frame(q2[:1].cpu(), v2.cpu(), method=method).cuda(), rtol=1e-5, atol=1e-5
+    )
+
+
+def test_cuda_graph_of_a_training_step():
+    """Forward and backward captured together (a training step in a graph)."""
+    q, v = _inputs(4096)
+    q.requires_grad_()
+    g = torch.randn_like(v)
+
+    def step():
+        return torch.autograd.grad(qb.rotate(q, v), (q,), g)[0]
+
+    graph, grad = _captured(step)
+    with torch.no_grad():
+        q.mul_(2.0)  # a non-unit q: the gradient of the rotation of q/|q| scales by 1/|q|
+    graph.replay()
+    torch.cuda.synchronize()
+    qc = q.detach().cpu().requires_grad_()
+    (expected,) = torch.autograd.grad(qb.rotate(qc, v.cpu()), (qc,), g.cpu())
+    torch.testing.assert_close(grad.cpu(), expected, rtol=1e-5, atol=1e-5)

@@ -33,8 +33,17 @@ V = torch.randn(5, 3)
             r"Expected `method` to be one of 'sandwich', 'rodrigues', 'matrix', got 'quaternion'",
         ),
         (lambda: qb.rotate(Q, V, assume_unit=1), TypeError, r"Expected `assume_unit` to be a bool, got int"),
-        (lambda: qb.rotate(Q.int(), V), TypeError, r"Expected `q` to be float32 or float64, got torch.int32"),
-        (lambda: qb.rotate(Q, V.half()), TypeError, r"Expected `points` to be float32 or float64, got torch.float16"),
+        (
+            lambda: qb.rotate(Q.int(), V),
+            TypeError,
+            r"Expected `q` to be float16, bfloat16, float32 or float64, got torch.int32",
+        ),
+        (
+            lambda: qb.rotate(Q, V.half()),
+            TypeError,
+            r"Expected `q` and `points` to have the same dtype, got torch.float32 and torch.float16",
+        ),
+        (lambda: qb.to_matrix(Q.half()), TypeError, r"Expected `q` to be float32 or float64, got torch.float16"),
         (
             lambda: qb.rotate(Q.double(), V),
             TypeError,

@@ -202,6 +202,8 @@ def test_autocast_computes_in_float32(rng, device, low):
     expected = qb.rotate(q.to(low).float(), v.to(low).float())
     torch.testing.assert_close(out, expected)
     torch.testing.assert_close(mixed, qb.rotate(q, v.to(low).float()))
-    # outside an autocast region, half precision is refused (the kernels are float32/float64)
+    # outside an autocast region, half-precision storage stays half precision (tests/test_half.py);
+    # ops without half storage refuse it
+    assert qb.rotate(q.to(low), v.to(low)).dtype == low
     with pytest.raises(TypeError, match=r"Expected `q` to be float32 or float64"):
-        qb.rotate(q.to(low), v)
+        qb.to_matrix(q.to(low))
