@@ -10,7 +10,7 @@ from typing import Any
 
 import warp as wp
 
-from .quaternion import norm, norm_squared, normalize, quaternion, vector_part
+from .quaternion import length, nan_quaternion, norm, normalize, quaternion, vector_part
 
 
 @wp.func
@@ -28,7 +28,7 @@ def from_axis_angle(axis: Any, angle: Any):
     length zero are common input); a zero axis with a nonzero angle is degenerate (NaN)."""
     zero = type(angle)(0.0)
     half = type(angle)(0.5) * angle
-    if norm_squared(axis) == zero:
+    if norm(axis) == zero:
         if angle == zero:
             return wp.vector(type(angle)(1.0), zero, zero, zero)
         return quaternion(type(angle)(wp.nan), nan_vector3(angle))
@@ -41,10 +41,10 @@ def to_axis_angle(q: Any):
     (sign chosen so that w >= 0), and the axis (1, 0, 0) for the identity; NaN for q = 0."""
     w = q[0]
     zero = type(w)(0.0)
-    if norm_squared(q) == zero:
+    if norm(q) == zero:
         return nan_vector3(w), type(w)(wp.nan)
     u = vector_part(q)
-    s = norm(u)
+    s = length(u)  # scaled: |u| of 1e-160 would underflow as sqrt(u.u), and the axis with it
     angle = type(w)(2.0) * wp.atan2(s, wp.abs(w))
     if s > zero:
         sign = wp.where(w < zero, type(w)(-1.0), type(w)(1.0))
@@ -53,26 +53,92 @@ def to_axis_angle(q: Any):
 
 
 @wp.func
+def horn_matrix(m: Any):
+    """Horn's symmetric 4x4 N(M), linear in M, with q.N(M)q = trace(R(q)^T M) for a unit q: its
+    top eigenvector is the quaternion of the rotation nearest M (in the Frobenius norm, the polar
+    factor of M when det M > 0). For M = R(p) exactly, N = 4 p p^T - I."""
+    return wp.matrix(
+        m[0, 0] + m[1, 1] + m[2, 2], m[2, 1] - m[1, 2], m[0, 2] - m[2, 0], m[1, 0] - m[0, 1],
+        m[2, 1] - m[1, 2], m[0, 0] - m[1, 1] - m[2, 2], m[0, 1] + m[1, 0], m[0, 2] + m[2, 0],
+        m[0, 2] - m[2, 0], m[0, 1] + m[1, 0], m[1, 1] - m[0, 0] - m[2, 2], m[1, 2] + m[2, 1],
+        m[1, 0] - m[0, 1], m[0, 2] + m[2, 0], m[1, 2] + m[2, 1], m[2, 2] - m[0, 0] - m[1, 1],
+        shape=(4, 4),
+    )  # fmt: skip
+
+
+@wp.func
+def power_step(a: Any, q: Any):
+    return normalize(a @ q)
+
+
+@wp.func
 def from_matrix(m: Any):
-    """The unit quaternion (w >= 0) of a rotation matrix, robust at every angle (Shepperd's
-    method, as SciPy does it): of 4w^2, 4x^2, 4y^2, 4z^2, all computable from m, take the
-    largest, and read the other components from the off-diagonal sums or differences divided
-    by it. The input is taken to be a rotation matrix; others give a nearby rotation."""
-    one = type(m[0, 0])(1.0)
-    two = type(m[0, 0])(2.0)
-    t = m[0, 0] + m[1, 1] + m[2, 2]
-    if t >= m[0, 0] and t >= m[1, 1] and t >= m[2, 2]:
-        q = wp.vector(one + t, m[2, 1] - m[1, 2], m[0, 2] - m[2, 0], m[1, 0] - m[0, 1])
-    elif m[0, 0] >= m[1, 1] and m[0, 0] >= m[2, 2]:
-        q = wp.vector(m[2, 1] - m[1, 2], one + two * m[0, 0] - t, m[1, 0] + m[0, 1], m[2, 0] + m[0, 2])
-    elif m[1, 1] >= m[2, 2]:
-        q = wp.vector(m[0, 2] - m[2, 0], m[1, 0] + m[0, 1], one + two * m[1, 1] - t, m[2, 1] + m[1, 2])
+    """The unit quaternion (w >= 0) of the rotation nearest M: the polar factor of M (SciPy's
+    from_matrix), so a scaled or slightly skewed rotation matrix gives its rotation exactly
+    (from_matrix(2 R) is R). NaN where det M <= 0 (a reflection, or singular) or M is not finite.
+
+    The quaternion is the top eigenvector of A = N(M') + I, with M' = M scaled to the Frobenius
+    norm of a rotation (N: ``horn_matrix``): for a rotation matrix A = 4 q q^T, so Shepperd's
+    method (the column of A with the largest diagonal, normalised, robust at every angle) is
+    exact, and power steps q <- A q / ||A q|| remove the error of a non-orthogonal M. Near an
+    orthogonal M the error shrinks by ||M'^T M' - I|| per step, so two steps reach rounding below
+    a cube-root-of-eps deviation; beyond it A is squared eight times first (A^256 q), accurate
+    unless M is near rank one, where the nearest rotation is ill-conditioned anyway."""
+    s = length(wp.vector(m[0, 0], m[0, 1], m[0, 2], m[1, 0], m[1, 1], m[1, 2], m[2, 0], m[2, 1], m[2, 2]))
+    mn = m * (type(s)(1.7320508075688772) / s)
+    det = wp.determinant(mn)
+    if not (det > type(det)(0.0)):  # also NaN and infinite entries (NaN compares false)
+        return nan_quaternion(s)
+    a = horn_matrix(mn) + wp.identity(n=4, dtype=type(s))
+    if a[0, 0] >= a[1, 1] and a[0, 0] >= a[2, 2] and a[0, 0] >= a[3, 3]:
+        q = wp.vector(a[0, 0], a[1, 0], a[2, 0], a[3, 0])
+    elif a[1, 1] >= a[2, 2] and a[1, 1] >= a[3, 3]:
+        q = wp.vector(a[0, 1], a[1, 1], a[2, 1], a[3, 1])
+    elif a[2, 2] >= a[3, 3]:
+        q = wp.vector(a[0, 2], a[1, 2], a[2, 2], a[3, 2])
     else:
-        q = wp.vector(m[1, 0] - m[0, 1], m[2, 0] + m[0, 2], m[2, 1] + m[1, 2], one + two * m[2, 2] - t)
+        q = wp.vector(a[0, 3], a[1, 3], a[2, 3], a[3, 3])
     q = normalize(q)
-    if q[0] < type(t)(0.0):
+    gram = wp.transpose(mn) @ mn - wp.identity(n=3, dtype=type(s))
+    deviation = length(wp.vector(gram[0, 0], gram[0, 1], gram[0, 2], gram[1, 1], gram[1, 2], gram[2, 2]))
+    # the cube root of the type's rounding unit (two power steps then reach rounding): float32,
+    # where 1 + 1e-10 rounds to 1, or float64
+    tolerance = type(s)(6e-6)
+    if type(s)(1.0) + type(s)(1e-10) == type(s)(1.0):
+        tolerance = type(s)(5e-3)
+    if deviation > tolerance:
+        b = a
+        squarings = 8  # a variable bound: a loop, not eight unrolled copies of it
+        for _k in range(squarings):
+            b = b @ b
+            b = b / wp.trace(b)
+        q = normalize(b @ q)
+    q = power_step(a, power_step(a, q))
+    if q[0] < type(s)(0.0):
         q = -q
     return q
+
+
+@wp.func
+def from_matrix_vjp(m: Any, g: Any):
+    """dL/dM for q = the top unit eigenvector of N(M) (the forward's scaling and shift leave it
+    unchanged). Eigenvector perturbation: dq = (l I - N)^+ N(dM) q with l = q.N q, so with
+    w = (l I - N + q q^T)^-1 (g - (g.q) q) (the q q^T term makes the matrix invertible and maps
+    q's complement to itself), dL = w.N(dM)q = N(dM) : S for S = (w q^T + q w^T)/2, and the
+    transpose of the linear map M -> N(M) takes S to dL/dM."""
+    q = from_matrix(m)
+    n = horn_matrix(m)
+    lam = wp.dot(q, n @ q)
+    b = lam * wp.identity(n=4, dtype=type(lam)) - n + wp.outer(q, q)
+    w = wp.inverse(b) @ (g - wp.dot(g, q) * q)
+    s = type(lam)(0.5) * (wp.outer(w, q) + wp.outer(q, w))
+    two = type(lam)(2.0)
+    return wp.matrix(
+        s[0, 0] + s[1, 1] - s[2, 2] - s[3, 3], two * (s[1, 2] - s[0, 3]), two * (s[0, 2] + s[1, 3]),
+        two * (s[0, 3] + s[1, 2]), s[0, 0] - s[1, 1] + s[2, 2] - s[3, 3], two * (s[2, 3] - s[0, 1]),
+        two * (s[1, 3] - s[0, 2]), two * (s[0, 1] + s[2, 3]), s[0, 0] - s[1, 1] - s[2, 2] + s[3, 3],
+        shape=(3, 3),
+    )  # fmt: skip
 
 
 @wp.func

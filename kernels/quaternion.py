@@ -1,12 +1,17 @@
-"""The note's quaternion algebra, each formula written once as a ``@wp.func``.
+"""The note's quaternion algebra, each formula written once as a ``@wp.func``, with its gradient.
 
 A quaternion here is a length-4 Warp vector in the note's order, scalar first:
 ``q = (w, x, y, z) = q0 + i q1 + j q2 + k q3``, with ``i^2 = j^2 = k^2 = ijk = -1``.
 Warp's own ``wp.quat`` stores ``(x, y, z, w)`` and its ``quat_rotate`` assumes a unit
-quaternion, so neither is used here.
+quaternion, so neither is used here. ``||q||`` is the Euclidean length and ``||q||^2 = q.q`` its
+square (the note writes the squared norm as ``|q|``).
 
 Every function is generic over the scalar type (float32 / float64): ``typing.Any`` in the
 signature, constants built as ``type(w)(c)`` so no literal silently promotes or truncates.
+
+Gradients: each ``*_vjp`` takes the function's arguments and the gradient ``g`` of its result and
+returns the gradients of its arguments (a vector-Jacobian product), written out by hand: the
+backward kernels run them per element, writing (never accumulating) their results.
 """
 
 from typing import Any
@@ -33,11 +38,32 @@ def pure(v: Any):
 
 
 @wp.func
+def identity_like(x: Any):
+    """The identity quaternion (1, 0, 0, 0) in the scalar type of x."""
+    zero = type(x)(0.0)
+    return wp.vector(type(x)(1.0), zero, zero, zero)
+
+
+@wp.func
+def nan_quaternion(x: Any):
+    """(NaN, NaN, NaN, NaN) in the scalar type of x: the result of a degenerate row."""
+    nan = type(x)(wp.nan)
+    return wp.vector(nan, nan, nan, nan)
+
+
+@wp.func
 def hamilton_product(p: Any, q: Any):
     """The note's product pq = (p0 q0 - pv.qv) + (p0 qv + q0 pv + pv ^ qv)."""
     pv = vector_part(p)
     qv = vector_part(q)
     return quaternion(p[0] * q[0] - wp.dot(pv, qv), p[0] * qv + q[0] * pv + wp.cross(pv, qv))
+
+
+@wp.func
+def hamilton_product_vjp(p: Any, q: Any, g: Any):
+    """pq is linear in each factor, and the transpose of right (left) multiplication by q (p) is
+    right (left) multiplication by its conjugate: dL/dp = g q*, dL/dq = p* g."""
+    return hamilton_product(g, conjugate(q)), hamilton_product(conjugate(p), g)
 
 
 @wp.func
@@ -47,29 +73,99 @@ def conjugate(q: Any):
 
 
 @wp.func
+def conjugate_vjp(q: Any, g: Any):
+    """Conjugation is linear and symmetric: dL/dq = g*."""
+    return conjugate(g)
+
+
+@wp.func
 def norm_squared(q: Any):
-    """The note's |q| = q0^2 + q_v . q_v (the squared norm)."""
+    """The note's squared norm ||q||^2 = q0^2 + q_v . q_v (the note writes it |q|)."""
     return wp.dot(q, q)
 
 
 @wp.func
-def norm(q: Any):
-    """sqrt(|q|): the Euclidean length, 0 for the zero quaternion (with a zero gradient there,
-    not the infinite slope of sqrt at 0)."""
-    n2 = norm_squared(q)
-    zero = type(n2)(0.0)
-    if n2 > zero:
-        return wp.sqrt(n2)
+def norm_squared_vjp(q: Any, g: Any):
+    """d(q.q) = 2 q.dq: dL/dq = 2 g q."""
+    return (type(g)(2.0) * g) * q
+
+
+@wp.func
+def length(v: Any):
+    """||v|| for any Warp vector, without under- or overflow: the largest component is factored
+    out before squaring, so a quaternion of length 1e-160 (or 1e200) still has its length.
+    0 for the zero vector."""
+    m = wp.max(wp.abs(v))
+    zero = type(m)(0.0)
+    if m > zero:
+        s = v / m
+        return m * wp.sqrt(wp.dot(s, s))
     return zero
 
 
 @wp.func
+def norm(q: Any):
+    """||q|| = sqrt(q.q): the Euclidean length, 0 for the zero quaternion."""
+    return length(q)
+
+
+@wp.func
+def norm_vjp(q: Any, g: Any):
+    """d||q|| = q.dq / ||q||: dL/dq = g q / ||q||, taken as 0 at q = 0 (not the undefined slope of
+    a cone's tip)."""
+    n = norm(q)
+    if n > type(n)(0.0):
+        return (g / n) * q
+    return q * type(n)(0.0)
+
+
+@wp.func
 def inverse(q: Any):
-    """The note's q^-1 = q* / |q| (conjugate over squared norm); NaN for the zero quaternion."""
+    """The note's q^-1 = q* / ||q||^2 (conjugate over squared norm); NaN for the zero quaternion."""
     return conjugate(q) / norm_squared(q)
 
 
 @wp.func
+def inverse_vjp(q: Any, g: Any):
+    """With c = q* and n = q.q: d(c/n) = dc/n - c (2 q.dq)/n^2, so dL/dq = g*/n - 2 (g.c/n^2) q."""
+    n = norm_squared(q)
+    return conjugate(g) / n - ((type(n)(2.0) * wp.dot(g, conjugate(q))) / (n * n)) * q
+
+
+@wp.func
 def normalize(q: Any):
-    """q / sqrt(|q|); the zero quaternion gives NaN (0/0), never a silent identity."""
+    """The unit quaternion q / ||q||; the zero quaternion gives NaN (0/0), never a silent
+    identity."""
     return q / norm(q)
+
+
+@wp.func
+def normalize_vjp(q: Any, g: Any):
+    """With u = q/||q||: du = (dq - u (u.dq)) / ||q||, so dL/dq = (g - (g.u) u) / ||q||, orthogonal
+    to q (the result does not depend on ||q||)."""
+    n = norm(q)
+    u = q / n
+    return (g - wp.dot(g, u) * u) / n
+
+
+@wp.func
+def wxyz_to_xyzw(q: Any):
+    """Scalar first (w, x, y, z) to scalar last (x, y, z, w): Warp, SciPy's default, roma."""
+    return wp.vector(q[1], q[2], q[3], q[0])
+
+
+@wp.func
+def xyzw_to_wxyz(q: Any):
+    """Scalar last (x, y, z, w) to scalar first (w, x, y, z)."""
+    return wp.vector(q[3], q[0], q[1], q[2])
+
+
+@wp.func
+def wxyz_to_xyzw_vjp(q: Any, g: Any):
+    """A permutation: its transpose is the inverse permutation."""
+    return xyzw_to_wxyz(g)
+
+
+@wp.func
+def xyzw_to_wxyz_vjp(q: Any, g: Any):
+    return wxyz_to_xyzw(g)

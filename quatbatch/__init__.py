@@ -3,31 +3,16 @@
 Convention: a quaternion is a ``(..., 4)`` float tensor, scalar first ``(w, x, y, z)``
 (Hamilton's product, ``i^2 = j^2 = k^2 = ijk = -1``); points are ``(..., 3)``; rotation is active
 on column vectors, ``rotate(q, v) == to_matrix(q) @ v``; ``multiply(p, q)`` rotates by ``q`` then
-by ``p``. Any nonzero ``q`` stands for the rotation of ``q/|q|``.
+by ``p``. Any nonzero ``q`` stands for the rotation of ``q/||q||``.
+
+The torch API below loads on first use, so that ``import quatbatch.numpy`` (the same functions
+on numpy arrays) never imports torch.
 """
 
-from ._algebra import conjugate as conjugate
-from ._algebra import inverse as inverse
-from ._algebra import multiply as multiply
-from ._algebra import norm as norm
-from ._algebra import norm_squared as norm_squared
-from ._algebra import normalize as normalize
-from ._conversion import from_axis_angle as from_axis_angle
-from ._conversion import from_euler_zxz as from_euler_zxz
-from ._conversion import from_matrix as from_matrix
-from ._conversion import to_axis_angle as to_axis_angle
-from ._conversion import to_euler_zxz as to_euler_zxz
-from ._conversion import to_matrix as to_matrix
-from ._conversion import wxyz_to_xyzw as wxyz_to_xyzw
-from ._conversion import xyzw_to_wxyz as xyzw_to_wxyz
-from ._random import random as random
-from ._rotation import DEFAULT_METHOD as DEFAULT_METHOD
-from ._rotation import apply_matrix as apply_matrix
-from ._rotation import rotate as rotate
-from ._rotation import rotate_axis_angle as rotate_axis_angle
-from ._rotation import rotate_frame as rotate_frame
-from ._runtime import get_num_threads as get_num_threads
-from ._runtime import set_num_threads as set_num_threads
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
 
 __version__ = "0.1.0"
 
@@ -55,3 +40,20 @@ __all__ = [
     "wxyz_to_xyzw",
     "xyzw_to_wxyz",
 ]
+
+if TYPE_CHECKING:  # what the names are, for type checkers (at run time they load lazily)
+    from ._api import *  # noqa: F403
+
+
+def __getattr__(name: str) -> Any:
+    # the torch API, imported (with torch) on the first access of any of its names
+    if name in __all__:
+        api = importlib.import_module("quatbatch._api")
+        for n in __all__:
+            globals()[n] = getattr(api, n)
+        return globals()[name]
+    raise AttributeError(f"module 'quatbatch' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))

@@ -2,9 +2,27 @@
 
 from __future__ import annotations
 
+import operator
+
 import torch
 
-from . import _checks
+
+def batch_shape(shape) -> tuple[int, ...]:
+    """``shape`` (an int or a sequence of ints, numpy integers included) as a tuple of
+    non-negative ints, or a typed error quoting it."""
+    items = (shape,) if not isinstance(shape, (tuple, list, torch.Size)) else tuple(shape)
+    out = []
+    for s in items:
+        if isinstance(s, bool):
+            raise TypeError(f"Expected `shape` to be an int or a tuple of ints, got {shape!r}.")
+        try:
+            s = operator.index(s)
+        except TypeError:
+            raise TypeError(f"Expected `shape` to be an int or a tuple of ints, got {shape!r}.") from None
+        if s < 0:
+            raise ValueError(f"Expected `shape` to be non-negative ints, got {shape!r}.")
+        out.append(s)
+    return tuple(out)
 
 
 def random(
@@ -20,21 +38,21 @@ def random(
     sqrt(1-u1) cos(2 pi u2), sqrt(u1) sin(2 pi u3))``, uniform on the unit 3-sphere.
 
     Args:
-        shape: batch shape (an int or a tuple); the result is ``shape + (4,)``.
+        shape: batch shape (an int or a tuple of ints); the result is ``shape + (4,)``.
         dtype: ``torch.float32`` or ``torch.float64``.
         device: the device (default: torch's default device).
         generator: a ``torch.Generator`` for reproducible draws.
 
     Returns:
         ``(*shape, 4)`` tensor, scalar first ``(w, x, y, z)``.
+
+    Raises:
+        TypeError: a shape that is not ints (``True`` included), or another dtype.
+        ValueError: a negative size.
     """
-    if isinstance(shape, int):
-        shape = (shape,)
-    shape = tuple(shape)
-    if dtype not in _checks.SUPPORTED_DTYPES:
+    shape = batch_shape(shape)
+    if dtype not in (torch.float32, torch.float64):
         raise TypeError(f"Expected `dtype` to be float32 or float64, got {dtype}.")
-    if any((not isinstance(s, int)) or s < 0 for s in shape):
-        raise ValueError(f"Expected `shape` to be non-negative ints, got {shape}.")
     u = torch.rand(shape + (3,), dtype=dtype, device=device, generator=generator)
     a, b = torch.sqrt(1 - u[..., 0]), torch.sqrt(u[..., 0])
     t2, t3 = 2 * torch.pi * u[..., 1], 2 * torch.pi * u[..., 2]

@@ -1,42 +1,62 @@
-"""Warp runtime glue: initialisation, devices and streams, torch -> Warp arrays, launches.
+"""Warp runtime glue: initialisation, devices, CPU threads, and running a plan's launches.
 
-Everything here is on the hot path of every call, so it keeps the Python work short: one
-``wp.from_torch`` per operand (zero-copy), cached streams, and on the CPU a thread pool that runs
-disjoint slices of one launch at once (Warp's ctypes call releases the GIL; a CPU launch is
-otherwise one serial loop).
+Torch-free: the fronts pass data pointers. Everything here is on the hot path of every call, so
+it keeps the Python work short: recorded launches whose descriptors are rewritten in place
+(``_compat.RecordedLaunch``), and on the CPU a thread pool that runs the chunks of one launch at
+once (Warp's ctypes call releases the GIL; a CPU launch is otherwise one serial loop).
 """
 
 from __future__ import annotations
 
-import ctypes
-import math
+import contextlib
 import os
+import sys
 import threading
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from concurrent.futures import ThreadPoolExecutor
 
-import torch
 import warp as wp
 
-# Before wp.init(): keep Warp's banner and module-load lines out of users' logs.
-wp.config.log_level = wp.LOG_WARNING
+from ._compat import RecordedLaunch
+from ._plan import Plan
 
 _init_lock = threading.Lock()
 _initialised = False
-#: Warp's array descriptor struct (data, grad, ndim, shape, strides), taken from what
-#: ``wp.from_torch(..., return_ctype=True)`` returns rather than from Warp's private modules
-_array_t = None
+
+
+@contextlib.contextmanager
+def quiet_warp() -> Iterator[None]:
+    """Warp's banner and module-load lines kept out of the user's log while quatbatch initialises
+    Warp or builds a kernel, without changing the user's own Warp settings."""
+    before = wp.config.log_level
+    wp.config.log_level = max(before, wp.LOG_WARNING)
+    try:
+        yield
+    finally:
+        wp.config.log_level = before
 
 
 def ensure_init() -> None:
-    """Initialise Warp once (it must run before ``wp.device_from_torch``)."""
-    global _initialised, _array_t
+    """Initialise Warp once (it must run before any device lookup)."""
+    global _initialised
     if not _initialised:
         with _init_lock:
             if not _initialised:
-                wp.init()
-                _array_t = type(wp.from_torch(torch.zeros(1), requires_grad=False, return_ctype=True))
+                with quiet_warp():
+                    wp.init()
                 _initialised = True
+
+
+_devices: dict[str, object] = {}
+
+
+def warp_device(name: str):
+    """Warp's device for ``"cpu"`` or ``"cuda:N"``."""
+    dev = _devices.get(name)
+    if dev is None:
+        ensure_init()
+        dev = _devices[name] = wp.get_device(name)
+    return dev
 
 
 # -------------------------------------------------------------------------------------------
@@ -44,20 +64,24 @@ def ensure_init() -> None:
 # -------------------------------------------------------------------------------------------
 
 _num_threads: int | None = None
-_pool: ThreadPoolExecutor | None = None
-_pool_size = 0
-_pool_lock = threading.Lock()
 
-#: below this many elements per thread, splitting a CPU launch costs more than it saves
-#: (each extra launch is ~10 us of Python and ctypes work)
-MIN_ELEMENTS_PER_THREAD = 1 << 15
+
+def _default_threads() -> int:
+    torch = sys.modules.get("torch")
+    if torch is not None:
+        return torch.get_num_threads()
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
 
 
 def set_num_threads(n: int | None) -> None:
-    """Set how many CPU threads a quatbatch launch may use (``None``: torch's thread count).
+    """Set how many CPU threads one quatbatch launch may use.
 
     Args:
-        n: a positive thread count, or ``None`` to follow ``torch.get_num_threads()``.
+        n: a positive thread count, or ``None`` for the default: torch's thread count when torch
+            is loaded, else the number of CPUs this process may run on.
 
     Raises:
         ValueError: if ``n`` is not a positive integer or ``None``.
@@ -69,16 +93,25 @@ def set_num_threads(n: int | None) -> None:
 
 
 def get_num_threads() -> int:
-    """The CPU thread count quatbatch launches use (torch's, unless ``set_num_threads`` set one)."""
-    return _num_threads if _num_threads is not None else torch.get_num_threads()
+    """The CPU thread count quatbatch launches use (see :func:`set_num_threads`)."""
+    return _num_threads if _num_threads is not None else _default_threads()
+
+
+_pool: ThreadPoolExecutor | None = None
+_pool_size = 0
+_pool_lock = threading.Lock()
 
 
 def _thread_pool(n: int) -> ThreadPoolExecutor:
+    """A pool of at least ``n`` workers. A larger one replaces it without shutting the old one
+    down: another thread may be submitting to it right now (its idle workers exit once it is
+    garbage collected)."""
     global _pool, _pool_size
+    pool = _pool
+    if pool is not None and _pool_size >= n:
+        return pool
     with _pool_lock:
         if _pool is None or _pool_size < n:
-            if _pool is not None:
-                _pool.shutdown(wait=False)
             _pool = ThreadPoolExecutor(max_workers=n, thread_name_prefix="quatbatch")
             _pool_size = n
         return _pool
@@ -94,305 +127,69 @@ if hasattr(os, "register_at_fork"):
 
 
 # -------------------------------------------------------------------------------------------
-# Devices, streams, arrays
-# -------------------------------------------------------------------------------------------
-
-_devices: dict[torch.device, wp.context.Device] = {}
-_streams: dict[tuple[int, int], wp.Stream] = {}
-
-
-def warp_device(device: torch.device) -> wp.context.Device:
-    dev = _devices.get(device)
-    if dev is None:
-        ensure_init()
-        indexed = device
-        if device.type == "cuda" and device.index is None:  # "cuda": the current device
-            indexed = torch.device("cuda", torch.cuda.current_device())
-        dev = _devices[device] = wp.device_from_torch(indexed)
-    return dev
-
-
-def warp_stream(device: torch.device) -> wp.Stream | None:
-    """Warp's view of torch's current stream on a CUDA device (cached: building one per call
-    costs more than the launch), so work is ordered with the caller's torch work without a sync."""
-    if device.type != "cuda":
-        return None
-    ts = torch.cuda.current_stream(device)
-    key = (ts.device_index, ts.cuda_stream)
-    stream = _streams.get(key)
-    if stream is None:
-        ensure_init()
-        stream = _streams[key] = wp.stream_from_torch(ts)
-    return stream
-
-
-#: torch dtype -> the Warp scalar type of its storage
-_SCALAR_TYPES = {
-    torch.float32: wp.float32,
-    torch.float64: wp.float64,
-    torch.float16: wp.float16,
-    torch.bfloat16: wp.bfloat16,
-}
-
-
-def scalar_type(dtype: torch.dtype):
-    return _SCALAR_TYPES[dtype]
-
-
-def _element_dims(wp_type) -> int:
-    """0 for a scalar element, 1 for a vector, 2 for a matrix."""
-    return len(getattr(wp_type, "_shape_", ()))
-
-
-#: how an array argument's descriptor is rewritten per call (the third field of the tuples below)
-GENERAL, FLAT, ROWS = 0, 1, 2
-
-
-def flat(t: torch.Tensor) -> tuple:
-    """A kernel argument: the 1-D scalar array over the storage a tensor reads (its span, for a
-    strided tensor), for the flat-array kernels."""
-    if not t.is_contiguous():
-        span = 1 + sum((s - 1) * st for s, st in zip(t.shape, t.stride()) if s > 0)
-        t = t.as_strided((span,), (1,))
-    return (t, scalar_type(t.dtype), FLAT)
-
-
-def typed(t: torch.Tensor, wp_type) -> tuple:
-    """A kernel argument: ``t`` as an array of Warp ``wp_type`` elements (its trailing
-    dimensions are the element), with its own strides (0 along broadcast dimensions)."""
-    rows = t.dim() == 1 + _element_dims(wp_type) and t.is_contiguous()
-    return (t, wp_type, ROWS if rows else GENERAL)
-
-
-def _warp_array(arg) -> wp.array:
-    t, wp_type, mode = arg
-    return wp.from_torch(t.reshape(-1) if mode == FLAT else t, dtype=wp_type, requires_grad=False)
-
-
-# -------------------------------------------------------------------------------------------
 # Launches
 # -------------------------------------------------------------------------------------------
-
-
-class _Command:
-    """A recorded ``wp.Launch`` replayed with new arguments.
-
-    ``wp.launch`` re-infers the overload and re-packs every argument on each call (~45 us here,
-    more than a 64-point rotation takes). A replay instead rewrites, in place, the array
-    descriptors (data pointer, shape, byte strides) the command already holds, and re-packs the
-    trailing non-array values only when the caller passes a different list of them.
-    """
-
-    def __init__(self, kernel, arrays, values, adj_arrays, wdev):
-        ensure_init()
-        inputs = [_warp_array(a) for a in arrays] + list(values)
-        kwargs = {}
-        if adj_arrays is not None:
-            adj = [_warp_array(a) for a in adj_arrays] + [None] * len(values)
-            kwargs = dict(adjoint=True, adj_inputs=adj)
-        self.cmd = wp.launch(kernel, dim=1, inputs=inputs, device=wdev, record_tape=False, record_cmd=True, **kwargs)
-        # The recorded arrays would keep the first call's tensors alive; they only serve Warp's
-        # graph-capture relocation, which quatbatch does not use.
-        self.cmd.fwd_args = self.cmd.adj_args = None
-        self.n_arrays = len(arrays)
-        self.values = None  # the list of values last packed
-        self.dim = None
-        self.slots = []  # (adjoint, index, descriptor struct installed there, mode)
-        for adjoint, group in ((False, arrays), (True, adj_arrays or ())):
-            for i, a in enumerate(group):
-                d = _array_t()
-                if a[2] == FLAT:  # 1-D, contiguous: only the pointer and the length change
-                    d.ndim = 1
-                    d.strides[0] = a[0].element_size()
-                elif a[2] == ROWS:  # contiguous elements, one per row: likewise
-                    d.ndim = 1
-                    d.strides[0] = a[0].stride(0) * a[0].element_size()
-                self.cmd.set_param_at_index_from_ctype(i, d, adjoint=adjoint)
-                self.slots.append((adjoint, i, d, a[2]))
-        self.cpu_call = self._direct_cpu_call(adj_arrays is not None) if wdev.is_cpu else None
-
-    def _direct_cpu_call(self, adjoint: bool):
-        """On the CPU, call the compiled entry point with argument structs kept across calls.
-
-        Warp's own replay (``Launch.launch`` -> ``invoke``) rebuilds a ctypes struct of every
-        argument per call (~6 us); here the structs are built once, in Warp's own layout (one
-        field per kernel argument, typed as the packed parameter), and the array descriptors
-        rewritten in place are the structs' own fields. Returns None, and the command falls back
-        to ``Launch.launch``, if this Warp's command objects look different.
-        """
-        cmd = self.cmd
-        try:
-            labels = [a.label for a in cmd.kernel.adj.args]
-            func = cmd.hooks.backward if adjoint else cmd.hooks.forward
-            params = cmd.params
-        except AttributeError:
-            return None
-        n = len(labels)
-        structs = []
-        for offset in (0, n) if adjoint else (0,):
-            fields = [(labels[i], type(params[1 + offset + i])) for i in range(n)]
-            struct = type("QuatbatchKernelArgs", (ctypes.Structure,), {"_fields_": fields})()
-            for i in range(n):
-                setattr(struct, labels[i], params[1 + offset + i])
-            structs.append(struct)
-        # the descriptors to rewrite are now the structs' embedded fields
-        self.slots = [(a, i, getattr(structs[a], labels[i]), f) for a, i, _, f in self.slots]
-        self.labels, self.struct, self.func = labels, structs[0], func
-        return [ctypes.byref(s) for s in structs]
-
-    def bind(self, arrays, values, adj_arrays, dim):
-        """Point the command at this call's arrays, values and thread count."""
-        for adjoint, i, d, recorded in self.slots:
-            t, wp_type, mode = adj_arrays[i] if adjoint else arrays[i]
-            d.data = t.data_ptr()
-            if mode == recorded == FLAT:  # a flat kernel's argument: only the length changes
-                d.shape[0] = t.numel()
-                continue
-            if mode == ROWS:  # contiguous rows of one element each (the row stride may differ)
-                d.ndim = 1
-                d.shape[0] = t.shape[0]
-                d.strides[0] = t.stride(0) * t.element_size()
-                continue
-            nd = t.dim() - _element_dims(wp_type)
-            item = t.element_size()
-            d.ndim = nd
-            for j in range(nd):
-                d.shape[j] = t.shape[j]
-                d.strides[j] = t.stride(j) * item
-        if values is not self.values:
-            for j, value in enumerate(values):
-                i = self.n_arrays + j
-                self.cmd.set_param_at_index(i, value)
-                if self.cpu_call is not None:
-                    setattr(self.struct, self.labels[i], self.cmd.params[1 + i])
-            self.values = values
-        if dim != self.dim:
-            self.cmd.set_dim(dim)
-            self.dim = dim
-
-    def launch(self, stream=None):
-        if self.cpu_call is None:
-            self.cmd.launch(stream)
-        else:
-            self.func(ctypes.byref(self.cmd.params[0]), *self.cpu_call)
-
 
 #: a kernel's first launch builds or loads its Warp module: one thread at a time
 _record_lock = threading.Lock()
 
 
-def _recorded(cache, key, kernel, arrays, values, adj_arrays, wdev) -> _Command:
-    with _record_lock:
-        cmd = cache[key] = _Command(kernel, arrays, values, adj_arrays, wdev)
-    return cmd
-
-
-class _Commands(threading.local):
-    """Recorded commands per calling thread (concurrent callers never share one), keyed by
-    kernel, device, the first array's element type (which fixes the overload), adjointness and
-    CPU slice slot."""
+class _Recorded(threading.local):
+    """Recorded launches per calling thread (concurrent callers never share one: a launch is
+    rewritten per call), keyed by kernel, device and chunk slot."""
 
     def __init__(self):
         self.cache: dict = {}
 
 
-_commands = _Commands()
+_recorded = _Recorded()
 
 
-def _slice(arg, k, s, m):
-    """The part of an array argument that threads [s, s + m) own, k leading entries each."""
-    if k is None:
-        return arg
-    t, wp_type, mode = arg
-    if mode == FLAT:  # flat arguments may be handed over unflattened: k counts scalars
-        t = t.reshape(-1)
-    return (t[s * k : (s + m) * k], wp_type, mode)
+class Prepared:
+    """A plan with everything its launches need, ready to run on new pointers (shared by every
+    thread: the recorded launches it uses are looked up per calling thread)."""
 
+    __slots__ = ("device", "itemsize", "kernel", "keys", "n_adj", "n_arrays", "one", "plan", "scalar")
 
-def launch(
-    kernel: wp.Kernel,
-    dim,
-    arrays: Sequence,
-    device: torch.device,
-    *,
-    values: Sequence = (),
-    split: Sequence | None = None,
-    start_index: int | None = None,
-    adj_arrays: Sequence | None = None,
-) -> None:
-    """Launch ``kernel`` over ``dim`` threads (an int, or a tuple for multi-dimensional kernels).
+    def __init__(self, plan: Plan, kernel, device, scalar, itemsize: int, n_adj: int = 0):
+        self.plan, self.kernel, self.device, self.scalar, self.itemsize = plan, kernel, device, scalar, itemsize
+        self.n_adj = n_adj
+        self.n_arrays = len(plan.pieces[0][0].offsets) - n_adj if plan.pieces else 0
+        self.keys = [[(kernel, device.alias, launch.slot, n_adj) for launch in piece] for piece in plan.pieces]
+        # the common case: one launch, at the arrays' own pointers
+        self.one = plan.pieces[0][0] if len(plan.pieces) == 1 and len(plan.pieces[0]) == 1 else None
 
-    The kernel's arguments are ``arrays`` (built by ``flat`` or ``typed``), then ``values``
-    (scalars, Warp vectors). Passing the very same ``values`` object as the previous call skips
-    re-packing them. On the CPU a 1-D launch can be cut into disjoint slices that up to
-    ``get_num_threads()`` threads run at once: ``split`` gives, per array, how many leading entries
-    one thread owns (the array is sliced per chunk; ``adj_arrays`` alike), or None where every
-    chunk reads the whole array; ``start_index`` instead names a thread-offset entry of ``values``,
-    for kernels whose indexing cannot be sliced. On CUDA the launch goes on torch's current
-    stream. ``adj_arrays`` makes it an adjoint launch (Warp's generated backward); its buffers
-    accumulate, so they must start zeroed.
-    """
-    n = math.prod(dim) if type(dim) is tuple else dim
-    if n == 0:
-        return
-    cpu = device.type == "cpu"
-    threads = 1
-    if cpu and n >= 2 * MIN_ELEMENTS_PER_THREAD and (split is not None or start_index is not None):
-        threads = max(1, min(get_num_threads(), n // MIN_ELEMENTS_PER_THREAD))
-    cache = _commands.cache
-    if threads == 1:
-        key = (kernel, device, arrays[0][1], adj_arrays is not None, 0)
-        cmd = cache.get(key)
-        if cmd is None:
-            cmd = _recorded(cache, key, kernel, arrays, values, adj_arrays, warp_device(device))
-        cmd.bind(arrays, values, adj_arrays, dim)
-        cmd.launch(None if cpu else warp_stream(device))
-        return
-    wdev = warp_device(device)
+    def _launcher(self, key, launch) -> RecordedLaunch:
+        cache = _recorded.cache
+        f = cache.get(key)
+        if f is None:
+            with _record_lock, quiet_warp():
+                f = cache[key] = RecordedLaunch(
+                    self.kernel, self.device, self.scalar, self.n_arrays, launch.values, self.n_adj
+                )
+        return f
 
-    step = math.ceil(n / threads)
-    cmds = []
-    for slot, s in enumerate(range(0, n, step)):
-        m = min(step, n - s)
-        chunk, adj_chunk, chunk_values = arrays, adj_arrays, values
-        if split is not None:
-            chunk = [_slice(a, k, s, m) for a, k in zip(arrays, split)]
-            if adj_arrays is not None:
-                adj_chunk = [_slice(a, k, s, m) for a, k in zip(adj_arrays, split)]
-        if start_index is not None:
-            chunk_values = list(values)
-            chunk_values[start_index] = s
-        key = (kernel, device, arrays[0][1], adj_arrays is not None, slot)
-        cmd = cache.get(key)
-        if cmd is None:
-            cmd = _recorded(cache, key, kernel, chunk, chunk_values, adj_chunk, wdev)
-        cmd.bind(chunk, chunk_values, adj_chunk, m)
-        cmds.append(cmd)
-    pool = _thread_pool(threads)
-    futures = [pool.submit(c.launch) for c in cmds[1:]]
-    cmds[0].launch()  # this thread takes a slice too
-    for f in futures:
-        f.result()
-
-
-# -------------------------------------------------------------------------------------------
-# Skipping the dispatcher for plain eager calls
-# -------------------------------------------------------------------------------------------
-
-
-def eager_fast_path(*tensors: torch.Tensor) -> bool:
-    """True when a call can run its implementation directly instead of through the torch
-    custom op: no autograd needed, no tracing/compiling, no functorch transform or dispatch or
-    function mode active, plain tensors on a real device. The custom op's dispatch alone costs
-    ~10 us, as much as the whole 64-point rotation; everything else still goes through it."""
-    if torch.compiler.is_compiling():  # first: Dynamo folds it, and cannot trace the rest
-        return False
-    grad = torch.is_grad_enabled()
-    for t in tensors:
-        if type(t) is not torch.Tensor or (grad and t.requires_grad) or t.is_meta:
-            return False
-    return not (
-        torch._C._are_functorch_transforms_active()
-        or torch._C._len_torch_dispatch_stack()
-        or torch._C._is_torch_function_mode_enabled()
-    )
+    def __call__(self, ptrs: Sequence[int], stream=None) -> None:
+        """Run the launches over arrays at ``ptrs`` (bytes; inputs, outputs, then adjoint arrays),
+        on ``stream`` on CUDA; the chunks of a piece run on the thread pool."""
+        one = self.one
+        if one is not None:
+            f = _recorded.cache.get(self.keys[0][0]) or self._launcher(self.keys[0][0], one)
+            f(ptrs, one.lengths, one.n, one.values, stream)
+            return
+        itemsize = self.itemsize
+        for piece, keys in zip(self.plan.pieces, self.keys):
+            calls = []
+            for launch, key in zip(piece, keys):
+                f = self._launcher(key, launch)
+                calls.append((f, [p + o * itemsize for p, o in zip(ptrs, launch.offsets)], launch))
+            if len(calls) == 1:
+                f, chunk_ptrs, launch = calls[0]
+                f(chunk_ptrs, launch.lengths, launch.n, launch.values, stream)
+                continue
+            pool = _thread_pool(len(calls))
+            futures = [pool.submit(f, p, c.lengths, c.n, c.values, None) for f, p, c in calls[1:]]
+            f, chunk_ptrs, launch = calls[0]
+            f(chunk_ptrs, launch.lengths, launch.n, launch.values, None)  # this thread takes one too
+            for fut in futures:
+                fut.result()

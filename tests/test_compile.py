@@ -5,6 +5,7 @@ import torch
 from conftest import DEVICES, METHODS
 
 import quatbatch as qb
+from quatbatch import _ops, _torch
 
 
 def pipeline(q, v, axis, angle, method):
@@ -41,8 +42,26 @@ def test_compile_dynamic_shapes():
         torch.testing.assert_close(f(q, v), qb.rotate(q, v))
 
 
-def test_opcheck_rotate_points():
-    q, v = torch.randn(8, 4, requires_grad=True), torch.randn(8, 3, requires_grad=True)
-    for form in ("sandwich", "matrix_unit"):
-        torch.library.opcheck(torch.ops.quatbatch.rotate_points.default, (q, v, form, False))
-    torch.library.opcheck(torch.ops.quatbatch.multiply.default, (q, q))
+def _sample(kind, shape, g):
+    """Valid values of one operand kind: unit quaternions, rotation matrices, the rest normal."""
+    if kind.shape == (4,):
+        return qb.random(shape, dtype=torch.float64, generator=g)
+    if kind.shape == (3, 3):
+        return qb.to_matrix(qb.random(shape, dtype=torch.float64, generator=g))
+    return torch.randn(shape + kind.shape, dtype=torch.float64, generator=g)
+
+
+@pytest.mark.parametrize("op", list(_ops.OPS.values()), ids=lambda op: op.name)
+@pytest.mark.parametrize("layout", ["paired", "broadcast"])
+def test_opcheck_every_custom_op(op, layout):
+    """torch.library.opcheck (schema, fake tensors, autograd registration, AOT dispatch) on the
+    forward and the backward custom op of every declared op."""
+    g = torch.Generator().manual_seed(0)
+    shapes = [(6,)] * len(op.inputs) if layout == "paired" else [(2, 1)] + [(3,)] * (len(op.inputs) - 1)
+    args = [_sample(k, s, g).requires_grad_() for k, s in zip(op.input_kinds, shapes)]
+    compiled = _torch.compiled(op)
+    torch.library.opcheck(compiled.forward, tuple(args))
+    batch = torch.broadcast_shapes(*(s for s in shapes))
+    grads = [torch.randn(tuple(batch) + k.shape, dtype=torch.float64, generator=g) for k in op.outputs]
+    needs = [True] * len(args)
+    torch.library.opcheck(compiled.backward, (*[a.detach() for a in args], *grads, *needs))

@@ -102,7 +102,7 @@ V = torch.randn(5, 3)
         (
             lambda: qb.from_axis_angle(torch.randn(3), "pi"),
             TypeError,
-            r"Expected `angle` to be a torch.Tensor, got str",
+            r"Expected `angle` to be a torch.Tensor or a real number, got str",
         ),
         (lambda: qb.to_axis_angle(torch.randn(3)), ValueError, r"`q` to have shape \(\.\.\., 4\)"),
         (

@@ -63,7 +63,10 @@ def test_out_refusals(make_out, error, match):
 
 def test_out_overlap_and_autograd_refusals():
     q, v = torch.randn(5, 4), torch.randn(6, 3)
-    with pytest.raises(ValueError, match=r"Expected `out` not to overlap `points` \(only `out=points` itself"):
+    with pytest.raises(
+        ValueError,
+        match=r"Expected `out` not to overlap `points` \(only an input of the result.s own shape and layout, such as `out=points`",
+    ):
         qb.rotate(q, v[1:], out=v[:5])  # shifted by one point: would read what it already wrote
     buffer = torch.randn(40)
     with pytest.raises(ValueError, match=r"Expected `out` not to overlap `q`"):
