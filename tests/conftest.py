@@ -6,6 +6,7 @@ involved) plus short numpy formulas written here, independently of the kernels.
 
 from __future__ import annotations
 
+import os
 import zlib
 
 import numpy as np
@@ -93,3 +94,18 @@ def assert_close(actual: torch.Tensor, expected, dtype=None, scale=None, factor=
         scale = float(expected.abs().max()) if expected.numel() else 1.0
     tol = TOL[dtype] * factor
     torch.testing.assert_close(actual64, expected, rtol=tol, atol=tol * max(scale, 1e-300))
+
+
+# hypothesis (tests/test_properties.py): the "ci" profile is loaded unless HYPOTHESIS_PROFILE names
+# another. No deadline (a first call compiles Warp kernels); print_blob so that any failure comes
+# with the @reproduce_failure line that replays it; max_examples keeps that file near a minute on
+# two cores.
+try:
+    from hypothesis import HealthCheck, settings
+except ImportError:  # only the property suite needs it (the dev extra installs it)
+    settings = None
+if settings is not None:
+    settings.register_profile(
+        "ci", deadline=None, max_examples=40, print_blob=True, suppress_health_check=[HealthCheck.too_slow]
+    )
+    settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
