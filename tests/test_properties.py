@@ -781,15 +781,15 @@ def canonical_layouts(kind: str, nd: int, batch_ndim: int, domain: Domain, threa
     its distinct layouts (copied, strided, broadcast, transposed), the batch stepped."""
     if threaded:
         if kind == "stepped":
-            return [Layout(kind, (0, 1))]
+            return [Layout(kind, (0, 1))] if nd else []
         if kind == "expand":
             return [Layout(kind, (tuple(range(batch_ndim)), False))] if batch_ndim else []
         if kind == "odd":
             return []
     if kind == "column":  # the components 2 apart: one column of a (..., k, 2) tensor
         return [Layout(kind, (nd, 2, 1))]
-    if kind == "stepped" and nd:  # x[..., 1::2]
-        return [Layout(kind, (nd - 1, 1))]
+    if kind == "stepped" and nd:  # x[..., ::2] (a storage offset is the odd layout's)
+        return [Layout(kind, (nd - 1, 0))]
     if kind == "expand":  # every batch dimension; one number broadcast over the element
         batch = [Layout(kind, (tuple(range(batch_ndim)), False))] if batch_ndim else []
         element = [Layout(kind, ((), True))] if domain.constant_element and nd > batch_ndim else []
