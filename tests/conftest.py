@@ -98,14 +98,14 @@ def assert_close(actual: torch.Tensor, expected, dtype=None, scale=None, factor=
 
 # hypothesis (tests/test_properties.py): the "ci" profile is loaded unless HYPOTHESIS_PROFILE names
 # another. No deadline (a first call compiles Warp kernels); print_blob so that any failure comes
-# with the @reproduce_failure line that replays it; max_examples keeps that file near a minute on
-# two cores.
+# with the @reproduce_failure line that replays it; 100 examples a test keep that file near 70 s on
+# two cores (its deterministic sweep is half of that).
 try:
     from hypothesis import HealthCheck, settings
 except ImportError:  # only the property suite needs it (the dev extra installs it)
     settings = None
 if settings is not None:
     settings.register_profile(
-        "ci", deadline=None, max_examples=40, print_blob=True, suppress_health_check=[HealthCheck.too_slow]
+        "ci", deadline=None, max_examples=100, print_blob=True, suppress_health_check=[HealthCheck.too_slow]
     )
     settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
