@@ -1,4 +1,4 @@
-"""The public torch API: the functions of ``_functions`` bound to the torch front.
+"""The public torch API: the public functions of every concept module bound to the torch front.
 
 Convention (here and in every Args line): quaternions are ``(..., 4)`` float tensors, scalar
 first ``(w, x, y, z)``; points ``(..., 3)``; rotation is active on column vectors.
@@ -6,12 +6,13 @@ first ``(w, x, y, z)``; points ``(..., 3)``; rotation is active on column vector
 
 from __future__ import annotations
 
-from . import _functions, _torch
-from ._functions import DEFAULT_METHOD
+from . import _algebra, _conversion, _public, _rotation, _torch
 from ._random import random
+from ._rotation import DEFAULT_METHOD
 from ._runtime import get_num_threads, set_num_threads
 
-_bound = _functions.bind(_torch.FRONT, "quatbatch", {"array": "tensor", "new": "torch.tensor"})
+_concepts = (_algebra, _rotation, _conversion)  # each registers its templates on import
+_bound = _public.bind(_torch.FRONT, "quatbatch", {"array": "tensor", "new": "torch.tensor"})
 
 multiply = _bound["multiply"]
 conjugate = _bound["conjugate"]

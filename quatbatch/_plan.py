@@ -190,6 +190,11 @@ def make_plan(
         else:
             modes.append(STRIDED)
         full_strides.append(expanded)
+    if all(m == SINGLE for m in modes):
+        # Nothing broadcasts against anything: one element (index 0 is its offset either way), or
+        # one expanded element for a batch, read through zero strides. (A kernel whose every input
+        # sits at a constant address also made LLVM take minutes over from_matrix.)
+        modes = [CONTIGUOUS if n == 1 else STRIDED for _ in modes]
     if adjoint and any(m != CONTIGUOUS for m in modes) and n > 1:
         return Plan(batch, 0, (), (), (), tuple(None if m == CONTIGUOUS else "expand" for m in modes))
     if adjoint:

@@ -1,4 +1,4 @@
-"""The torch front: every declared op (``_ops``) as a differentiable, compilable torch op.
+"""The torch front: every declared op (``_op``) as a differentiable, compilable torch op.
 
 One call takes one straight path: validate (a few attribute reads when the call is well formed;
 typed errors naming the argument otherwise), choose a route, run.
@@ -32,7 +32,7 @@ import torch
 import warp as wp
 
 from . import _compat, _plan, _runtime
-from ._ops import OPS, Op
+from ._op import OPS, Op
 from .kernels.engine import elementwise_kernel
 
 FLOATS = (torch.float32, torch.float64)
@@ -542,7 +542,8 @@ def compiled(op: Op) -> Compiled:
 
 
 def register_all() -> None:
-    """Build every op's custom ops now (torch.compile must not meet a registration mid-trace)."""
+    """Build every declared op's custom ops now (torch.compile must not meet a registration
+    mid-trace); the concept modules that declare them are imported by then."""
     for op in OPS.values():
         compiled(op)
 
@@ -652,7 +653,7 @@ def _copy_out(op: Op, out, result, args):
 
 
 # -------------------------------------------------------------------------------------------
-# The front the public functions are bound to (``_functions.bind``)
+# The front the public functions are bound to (``_public.bind``)
 # -------------------------------------------------------------------------------------------
 
 

@@ -5,7 +5,7 @@ import torch
 from conftest import DEVICES, METHODS
 
 import quatbatch as qb
-from quatbatch import _ops, _torch
+from quatbatch import _op, _torch
 
 
 def pipeline(q, v, axis, angle, method):
@@ -51,7 +51,7 @@ def _sample(kind, shape, g):
     return torch.randn(shape + kind.shape, dtype=torch.float64, generator=g)
 
 
-@pytest.mark.parametrize("op", list(_ops.OPS.values()), ids=lambda op: op.name)
+@pytest.mark.parametrize("op", list(_op.OPS.values()), ids=lambda op: op.name)
 @pytest.mark.parametrize("layout", ["paired", "broadcast"])
 def test_opcheck_every_custom_op(op, layout):
     """torch.library.opcheck (schema, fake tensors, autograd registration, AOT dispatch) on the

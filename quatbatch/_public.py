@@ -1,0 +1,61 @@
+"""The public functions' machinery: each is written once, for both fronts (torch, numpy).
+
+A public function is a *template* (``@public``) whose first argument is a *front*: the object
+that validates arrays of its library, turns Python numbers into arrays, and runs a declared op
+(``_op``) on them. A front module binds them (``bind``) into plain functions with the same
+signature minus ``front``, and a docstring whose examples speak its library (``{new}`` and
+``{array}`` in the templates). The templates live with their ops, one module per concept.
+
+Convention (here and in every Args line): a quaternion is ``(..., 4)``, scalar first,
+``(w, x, y, z) = w + i x + j y + k z`` (Hamilton's ``i^2 = j^2 = k^2 = ijk = -1``); points are
+``(..., 3)``; rotation is active on column vectors, ``rotate(q, v) == to_matrix(q) @ v``; any
+nonzero ``q`` stands for the rotation of ``q/||q||``.
+"""
+
+from __future__ import annotations
+
+import functools
+import inspect
+from collections.abc import Callable
+from typing import Any
+
+TEMPLATES: list[Callable] = []
+
+
+def public(f: Callable) -> Callable:
+    """Mark ``f`` (whose first parameter is the front) as a public function."""
+    TEMPLATES.append(f)
+    return f
+
+
+def bind(front: Any, module: str, words: dict[str, str]) -> dict[str, Callable]:
+    """The public functions for ``front``: plain functions named and documented like the
+    templates, living in ``module``; ``words`` fills the docstrings' placeholders."""
+    out = {}
+    for template in TEMPLATES:
+
+        def make(template=template):
+            @functools.wraps(template)
+            def function(*args, **kwargs):
+                return template(front, *args, **kwargs)
+
+            return function
+
+        f = make()
+        sig = inspect.signature(template)
+        f.__signature__ = sig.replace(parameters=list(sig.parameters.values())[1:])  # type: ignore[attr-defined]
+        doc = template.__doc__ or ""
+        for key, word in words.items():
+            doc = doc.replace("{" + key + "}", word)
+        f.__doc__ = doc
+        f.__module__ = module
+        del f.__wrapped__  # help() shows the signature above, not the template's
+        out[template.__name__] = f
+    return out
+
+
+def flag(name: str, value) -> bool:
+    """A bool argument, or a TypeError naming it."""
+    if not isinstance(value, bool):
+        raise TypeError(f"Expected `{name}` to be a bool, got {type(value).__name__}.")
+    return value
