@@ -34,7 +34,7 @@ from tqdm import tqdm
 
 import quatbatch as qb
 
-from . import _io
+from . import io as qio
 
 METHODS = ("sandwich", "rodrigues", "matrix")
 DTYPES = {"float32": torch.float32, "float64": torch.float64}
@@ -298,7 +298,7 @@ def _output_path(args: argparse.Namespace) -> Path:
     return real
 
 
-def _transform(q: torch.Tensor, args: argparse.Namespace, device: torch.device) -> _io.Transform:
+def _transform(q: torch.Tensor, args: argparse.Namespace, device: torch.device) -> qio.Transform:
     """``(n, 3)`` numpy points to rotated numpy points, computed on ``device`` in ``--dtype``."""
     rotate = qb.rotate_frame if args.frame else qb.rotate
     # float64 by default even for float32 files: the result is then the float64 rotation rounded
@@ -345,8 +345,8 @@ def _rotate_command(args: argparse.Namespace) -> int:
     # cheap checks first: bad values, files and paths are reported before any Warp work
     _check_rotation(args)
     try:
-        source = _io.open_points(args.input)
-    except _io.InputError as e:
+        source = qio.open_points(args.input)
+    except qio.InputError as e:
         raise CliError(str(e)) from None
     except OSError as e:
         raise CliError(f"cannot read {args.input}: {e.strerror or e}") from None
@@ -382,9 +382,9 @@ def _rotate_command(args: argparse.Namespace) -> int:
                 time.sleep(60)
 
         try:
-            with _io.atomic_output(out) as dst:
+            with qio.atomic_output(out) as dst:
                 source.stream(dst, transform, args.chunk_size, on_chunk)
-        except _io.InputError as e:
+        except qio.InputError as e:
             raise CliError(f"{e}; {args.output or args.input} left unchanged") from None
         except OSError as e:
             raise CliError(f"cannot write {args.output or args.input}: {e.strerror or e}") from None

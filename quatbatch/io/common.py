@@ -1,0 +1,136 @@
+"""What every point-file format shares: the errors, the streaming interface, exact reads, atomic output.
+
+A format module (``ply.py``, ``npy.py``, ...) reads its header in a ``PointFile.open`` classmethod
+and writes the rotated file in ``PointFile.stream``; this module gives them the pieces that do not
+depend on the format. Plain numpy and the standard library: nothing here imports torch.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import stat
+import tempfile
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import BinaryIO
+
+import numpy as np
+
+#: ``transform(v)``: an ``(n, 3)`` native-endian float array in, the rotated ``(n, 3)`` array out
+Transform = Callable[[np.ndarray], np.ndarray]
+#: called with the number of points just written, after each chunk
+OnChunk = Callable[[int], None]
+
+
+class InputError(ValueError):
+    """A file that cannot be read as points; the message names the file and what is wrong."""
+
+
+@dataclass
+class PointFile:
+    """A point file whose header has been read: what ``stream`` will rotate, and how much."""
+
+    path: Path
+    #: how many points (vertices) rotate
+    count: int
+    #: the native float type ``transform`` receives the coordinates in (the stored type, but
+    #: float32 for float16); the output stores them back in the file's own type
+    coord_dtype: np.dtype
+    #: what rotates, for messages: ``["x, y, z", "nx, ny, nz"]``
+    rotated: list[str]
+
+    @classmethod
+    def open(cls, path: Path) -> PointFile:
+        """Read the header of ``path`` and check that it can be rotated (nothing else is read)."""
+        raise NotImplementedError
+
+    def stream(self, dst: BinaryIO, transform: Transform, chunk_size: int, on_chunk: OnChunk) -> None:
+        """Write the rotated file to ``dst``, reading and rotating ``chunk_size`` points at a time."""
+        raise NotImplementedError
+
+
+def native(dtype: np.dtype) -> np.dtype:
+    return dtype.newbyteorder("=")
+
+
+def as_bytes(a: np.ndarray) -> np.ndarray:
+    """The raw bytes of a C-contiguous array, as a flat uint8 view (records and 2-D alike)."""
+    return a.reshape(-1).view(np.uint8)
+
+
+def read_exact(src: BinaryIO, buf: np.ndarray, path: Path) -> None:
+    """Fill ``buf`` from ``src`` (``readinto`` may return short on pipes and network files)."""
+    view = memoryview(as_bytes(buf))
+    got = 0
+    while got < len(view):
+        n = src.readinto(view[got:])
+        if not n:
+            raise InputError(f"{path}: unexpected end of file")
+        got += n
+
+
+def copy_exact(src: BinaryIO, dst: BinaryIO, n: int, path: Path) -> None:
+    while n > 0:
+        block = src.read(min(n, 1 << 20))
+        if not block:
+            raise InputError(f"{path}: unexpected end of file")
+        dst.write(block)
+        n -= len(block)
+
+
+def file_size(f: BinaryIO) -> int:
+    return os.fstat(f.fileno()).st_size
+
+
+# -------------------------------------------------------------------------------------------
+# Atomic output
+# -------------------------------------------------------------------------------------------
+
+
+def _new_file_mode(path: Path) -> int:
+    """The permissions ``open(path, "w")`` would give: the existing file's, else 0o666 less umask."""
+    try:
+        return stat.S_IMODE(os.stat(path).st_mode)
+    except FileNotFoundError:
+        umask = os.umask(0)
+        os.umask(umask)
+        return 0o666 & ~umask
+
+
+@contextlib.contextmanager
+def atomic_output(path: Path) -> Iterator[BinaryIO]:
+    """A temporary file next to ``path`` that replaces ``path`` only if the block succeeds.
+
+    The data are fsynced before the rename, so a crash leaves the old file or the complete new
+    one, never a torn one. On any exception (``KeyboardInterrupt`` and signals turned into
+    exceptions included) the temporary file is removed and ``path`` is untouched. Only a kill that
+    cannot be caught (SIGKILL, power loss) can leave a ``.NAME.*.quatbatch-tmp`` file behind.
+
+    Args:
+        path: the file to write; its directory must exist.
+
+    Yields:
+        A binary file open for writing.
+    """
+    mode = _new_file_mode(path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".quatbatch-tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            yield f
+            f.flush()
+            os.fchmod(f.fileno(), mode)  # mkstemp creates 0o600
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        raise
+    # make the rename itself durable
+    with contextlib.suppress(OSError):
+        dir_fd = os.open(path.parent, os.O_RDONLY)
+        try:
+            os.fsync(dir_fd)
+        finally:
+            os.close(dir_fd)

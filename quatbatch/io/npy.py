@@ -1,0 +1,93 @@
+""".npy arrays of shape ``(..., 3)``, float16/32/64, C or Fortran order, rotated chunk by chunk."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import BinaryIO
+
+import numpy as np
+
+from .common import InputError, OnChunk, PointFile, Transform, as_bytes, file_size, native, read_exact
+
+
+@dataclass
+class NpyFile(PointFile):
+    """A ``.npy`` array of shape ``(..., 3)``: its shape, stored dtype, layout and data offset."""
+
+    shape: tuple[int, ...] = ()
+    dtype: np.dtype = field(default_factory=lambda: np.dtype("f4"))
+    fortran: bool = False
+    data_start: int = 0
+
+    @classmethod
+    def open(cls, path: Path) -> NpyFile:
+        fmt = np.lib.format
+        with open(path, "rb") as f:
+            try:
+                version = fmt.read_magic(f)
+                if version == (1, 0):
+                    shape, fortran, dtype = fmt.read_array_header_1_0(f)
+                elif version == (2, 0):
+                    shape, fortran, dtype = fmt.read_array_header_2_0(f)
+                else:
+                    raise InputError(f"{path}: unsupported .npy format version {version[0]}.{version[1]}")
+            except (ValueError, SyntaxError) as e:
+                if isinstance(e, InputError):
+                    raise
+                raise InputError(f"{path}: not a valid .npy file: {e}") from None
+            data_start = f.tell()
+            size = file_size(f)
+
+        if dtype.kind != "f" or dtype.itemsize not in (2, 4, 8):
+            raise InputError(f"{path}: expected a float16, float32 or float64 array, got {dtype}")
+        if len(shape) == 0 or shape[-1] != 3:
+            raise InputError(f"{path}: expected an array of shape (..., 3), got {tuple(shape)}")
+        if fortran and len(shape) > 2:
+            raise InputError(
+                f"{path}: a Fortran-ordered array of shape {tuple(shape)}; quatbatch reads those only in 2-D"
+            )
+        need = data_start + math.prod(shape) * dtype.itemsize
+        if size < need:
+            raise InputError(
+                f"{path}: truncated: the header declares shape {tuple(shape)} ({need} bytes with the header) "
+                f"but the file has {size} bytes"
+            )
+        stored = native(dtype)
+        return cls(
+            path=path,
+            count=math.prod(shape[:-1]),
+            coord_dtype=stored if dtype.itemsize > 2 else np.dtype("f4"),
+            rotated=["x, y, z"],
+            shape=tuple(shape),
+            dtype=dtype,
+            fortran=bool(fortran and len(shape) == 2),
+            data_start=data_start,
+        )
+
+    def stream(self, dst: BinaryIO, transform: Transform, chunk_size: int, on_chunk: OnChunk) -> None:
+        # The output is always C-ordered: np.load gives the same array back either way.
+        header = {"descr": np.lib.format.dtype_to_descr(self.dtype), "fortran_order": False, "shape": self.shape}
+        try:
+            np.lib.format.write_array_header_1_0(dst, header)
+        except ValueError:  # a header too long for version 1.0
+            np.lib.format.write_array_header_2_0(dst, header)
+        rows_buf = np.empty((min(chunk_size, self.count), 3), self.dtype)
+        col_buf = np.empty(min(chunk_size, self.count), self.dtype) if self.fortran else None
+        with open(self.path, "rb") as src:
+            src.seek(self.data_start)
+            for start in range(0, self.count, chunk_size):
+                n = min(chunk_size, self.count - start)
+                rows = rows_buf[:n]
+                if self.fortran:
+                    # column-major (N, 3): three runs of N values, one per coordinate
+                    for i in range(3):
+                        src.seek(self.data_start + (i * self.count + start) * self.dtype.itemsize)
+                        read_exact(src, col_buf[:n], self.path)
+                        rows[:, i] = col_buf[:n]
+                else:
+                    read_exact(src, rows, self.path)
+                rows[...] = transform(rows.astype(self.coord_dtype, copy=False))
+                dst.write(as_bytes(rows))
+                on_chunk(n)
