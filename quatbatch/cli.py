@@ -40,10 +40,6 @@ METHODS = ("sandwich", "rodrigues", "matrix")
 DTYPES = {"float32": torch.float32, "float64": torch.float64}
 DEFAULT_CHUNK_SIZE = 1_000_000
 
-#: Test-only hook: after the first chunk is written, create the file this names and sleep, so a
-#: test can signal the process mid-way. Not an interface; nothing else reads it.
-_TEST_PAUSE_ENV = "_QUATBATCH_TEST_PAUSE_AFTER_FIRST_CHUNK"
-
 EXAMPLES = """\
 examples:
   quatbatch rotate bunny.ply turned.ply --axis-angle 0,0,1,90 --degrees
@@ -358,8 +354,6 @@ def _rotate_command(args: argparse.Namespace) -> int:
         qb.set_num_threads(args.threads)
     transform = _transform(q, args, device)
 
-    pause_marker = os.environ.get(_TEST_PAUSE_ENV)
-    chunks = 0
     began = time.perf_counter()
     # disable=None: tqdm shows itself only on a terminal; delay: and only for runs over a second
     with tqdm(
@@ -372,18 +366,9 @@ def _rotate_command(args: argparse.Namespace) -> int:
         delay=1.0,
         leave=False,
     ) as bar:
-
-        def on_chunk(n: int) -> None:
-            nonlocal chunks
-            bar.update(n)
-            chunks += 1
-            if pause_marker and chunks == 1:
-                Path(pause_marker).touch()
-                time.sleep(60)
-
         try:
             with qio.atomic_output(out) as dst:
-                source.stream(dst, transform, args.chunk_size, on_chunk)
+                source.stream(dst, transform, args.chunk_size, bar.update)
         except qio.InputError as e:
             raise CliError(f"{e}; {args.output or args.input} left unchanged") from None
         except OSError as e:

@@ -17,8 +17,6 @@ import shutil
 import signal
 import subprocess
 import sys
-import threading
-import time
 from pathlib import Path
 
 import numpy as np
@@ -476,25 +474,64 @@ def test_failure_mid_file_leaves_out_and_in_unchanged(tmp_path, rng, capfd):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["in.ply", "out.ply"]
 
 
+def signal_after_first_chunk(monkeypatch, signum) -> list[int]:
+    """Make the command deliver ``signum`` to this process when it starts its second chunk, that
+    is once the first chunk is in the temporary file. The list returned gets ``signum`` then."""
+    made = cli._transform
+    fired: list[int] = []
+
+    def transform_that_signals(*args):
+        transform = made(*args)
+        calls = 0
+
+        def rotate(v):
+            nonlocal calls
+            calls += 1
+            if calls == 2:
+                fired.append(signum)
+                signal.raise_signal(signum)  # a real signal: its handler runs before the next bytecode
+            return transform(v)
+
+        return rotate
+
+    monkeypatch.setattr(cli, "_transform", transform_that_signals)
+    return fired
+
+
+#: a real ``quatbatch rotate`` process that stops after its first chunk (once the temporary file
+#: holds it), says so on stdout and waits for its stdin, so the test can signal it there.
+PAUSING_DRIVER = """
+import sys
+from quatbatch import cli
+made = cli._transform
+def pausing(*args):
+    transform, calls = made(*args), []
+    def rotate(v):
+        calls.append(1)
+        if len(calls) == 2:
+            print("first chunk written", flush=True)
+            sys.stdin.read()
+        return transform(v)
+    return rotate
+cli._transform = pausing
+sys.exit(cli.main(sys.argv[1:]))
+"""
+
+
 def test_sigterm_mid_way_leaves_out_absent_and_in_intact(tmp_path, rng):
-    """A real process, stopped by a signal while it pauses after its first chunk (a test-only hook)."""
+    """A real process, stopped by SIGTERM from outside while it waits after its first chunk."""
     src = write_ply(tmp_path / "in.ply", make_vertices(rng, 1000), faces=make_faces(rng, 10, 1000))
     before = sha(src)
-    marker = tmp_path / "first-chunk-written"
     out = tmp_path / "out.ply"
-    env = dict(os.environ, **{cli._TEST_PAUSE_ENV: str(marker)})
     proc = subprocess.Popen(
-        [sys.executable, "-m", "quatbatch.cli", "rotate", src, out, *ROT_ARGS, "--chunk-size", "100"],
+        [sys.executable, "-c", PAUSING_DRIVER, "rotate", src, out, *ROT_ARGS, "--chunk-size", "100"],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
-        env=env,
     )
     try:
-        deadline = time.monotonic() + 90
-        while not marker.exists():
-            assert proc.poll() is None, proc.stderr.read()
-            assert time.monotonic() < deadline, "the first chunk never arrived"
-            time.sleep(0.05)
+        assert proc.stdout.readline() == "first chunk written\n", proc.stderr.read()
         # the temporary file exists now, with the first chunk in it
         assert any(p.name.endswith(".quatbatch-tmp") for p in tmp_path.iterdir())
         proc.send_signal(signal.SIGTERM)
@@ -506,36 +543,24 @@ def test_sigterm_mid_way_leaves_out_absent_and_in_intact(tmp_path, rng):
     one_error_line(stderr, r"^quatbatch: stopped by SIGTERM; nothing was written$")
     assert not out.exists()
     assert sha(src) == before
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["first-chunk-written", "in.ply"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["in.ply"]
 
 
 def test_ctrl_c_mid_way_leaves_the_old_out(tmp_path, rng, capfd, monkeypatch):
-    """SIGINT (Ctrl-C) in this process, while the command pauses after its first chunk."""
+    """SIGINT (Ctrl-C) in this process, after the first chunk is in the temporary file."""
     src = write_ply(tmp_path / "in.ply", make_vertices(rng, 1000))
     before = sha(src)
     out = tmp_path / "out.ply"
     out.write_bytes(b"previous contents")
-    marker = tmp_path / "first-chunk-written"
-    monkeypatch.setenv(cli._TEST_PAUSE_ENV, str(marker))
-
-    def interrupt_after_first_chunk():
-        deadline = time.monotonic() + 60
-        while not marker.exists() and time.monotonic() < deadline:
-            time.sleep(0.01)
-        if marker.exists():
-            os.kill(os.getpid(), signal.SIGINT)
-
-    thread = threading.Thread(target=interrupt_after_first_chunk, daemon=True)
-    thread.start()
+    fired = signal_after_first_chunk(monkeypatch, signal.SIGINT)
     capfd.readouterr()
     status = run_cli("rotate", src, out, *ROT_ARGS, "--chunk-size", 100, "-q")
-    thread.join()
-    assert marker.exists()
+    assert fired  # the signal came mid-way
     assert status == 128 + signal.SIGINT
     one_error_line(capfd.readouterr().err, r"^quatbatch: stopped by SIGINT; nothing was written$")
     assert out.read_bytes() == b"previous contents"
     assert sha(src) == before
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["first-chunk-written", "in.ply", "out.ply"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["in.ply", "out.ply"]
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # restored
 
 
