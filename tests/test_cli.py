@@ -27,6 +27,7 @@ from scipy.spatial.transform import Rotation
 
 import quatbatch as qb
 from quatbatch import cli
+from quatbatch.io import ply
 
 HAS_CUDA = torch.cuda.is_available()
 # The worktree or clone sits next to shared/ (…/work/<checkout>/tests/test_cli.py).
@@ -293,6 +294,135 @@ def test_dtype_option_sets_compute_precision_and_output_keeps_file_type(tmp_path
     assert_points(xyz(b["vertex"]), expected(xyz(vertices), ROT, np.float32), computed_in=np.dtype(dtype).type)
 
 
+def _with_vertex_count(data: bytes, old: int, new: int) -> bytes:
+    return data.replace(f"element vertex {old}\n".encode(), f"element vertex {new}\n".encode(), 1)
+
+
+def _signed_length_faces(tmp_path: Path, lengths) -> bytes:
+    """Three float vertices, then faces whose list lengths are signed chars (the last may be -1)."""
+    head = _ply_text(
+        "ply",
+        "format binary_little_endian 1.0",
+        "element vertex 3",
+        *(f"property float {c}" for c in "xyz"),
+        f"element face {len(lengths)}",
+        "property list char int vertex_indices",
+        "end_header",
+    )
+    rows = b"".join(np.int8(k).tobytes() + np.arange(max(k, 0), dtype="<i4").tobytes() for k in lengths)
+    return head + np.zeros(9, "<f4").tobytes() + rows
+
+
+#: (name, the bytes of a binary PLY made from an honest one with 80 vertices and 20 faces,
+#: whether plyfile's reader rejects it too, the end of the one-line error)
+MISMATCHED_PLY = [
+    (
+        "more_vertices_than_held",  # the issue: face bytes would be rotated as vertices
+        lambda good, tmp: _with_vertex_count(good, 80, 90),
+        True,
+        r"in\.ply: (truncated: the file \(\d+ bytes\) ends in row \d+ of the 20 the header declares for element 'face'"
+        r"|the header's elements end at byte \d+ but the file has \d+ bytes, \d+ more than they hold)$",
+    ),
+    (
+        "fewer_vertices_than_held",
+        lambda good, tmp: _with_vertex_count(good, 80, 70),
+        True,
+        r"in\.ply: (truncated: the file \(\d+ bytes\) ends in row \d+ of the 20 the header declares for element 'face'"
+        r"|the header's elements end at byte \d+ but the file has \d+ bytes, \d+ more than they hold"
+        r"|element 'face' row \d+: list 'vertex_indices' has a negative length \(-?\d+\))$",
+    ),
+    (
+        "faces_cut_short",
+        lambda good, tmp: good[:-3],
+        True,
+        r"in\.ply: truncated: the file \(\d+ bytes\) ends in row 20 of the 20 the header declares for element 'face'$",
+    ),
+    (
+        "bytes_after_the_faces",
+        lambda good, tmp: good + bytes(5),
+        False,  # plyfile ignores what follows the last element
+        r"in\.ply: the header's elements end at byte (\d+) but the file has \d+ bytes, 5 more than they hold$",
+    ),
+    (
+        "bytes_after_the_vertices",
+        lambda good, tmp: (
+            good[: good.index(b"element face")]
+            + b"end_header\n"
+            + good[len(header_of_bytes(good)) :][: 80 * 12]
+            + bytes(7)
+        ),
+        False,
+        r"in\.ply: the header declares 80 vertices \(\d+ bytes with the header\) but the file has \d+ bytes, 7 more "
+        r"than its elements hold$",
+    ),
+    (
+        "fixed_element_cut_short",
+        lambda good, tmp: (
+            good[: good.index(b"element face")]
+            + b"element edge 5\nproperty int vertex1\nproperty int vertex2\nend_header\n"
+            + good[len(header_of_bytes(good)) :][: 80 * 12]
+            + bytes(8 * 4)
+        ),
+        True,
+        r"in\.ply: truncated: the header declares 80 vertices, 5 'edge' rows \(\d+ bytes with the header\) but the file "
+        r"has \d+ bytes$",
+    ),
+    (
+        "negative_list_length",
+        lambda good, tmp: _signed_length_faces(tmp, [3, 4, -1]),
+        True,
+        r"in\.ply: element 'face' row 3: list 'vertex_indices' has a negative length \(-1\)$",
+    ),
+]
+
+
+def header_of_bytes(data: bytes) -> bytes:
+    return data[: data.index(b"end_header") + len(b"end_header\n")]
+
+
+@pytest.mark.parametrize(
+    ("make", "plyfile_rejects", "message"), [c[1:] for c in MISMATCHED_PLY], ids=[c[0] for c in MISMATCHED_PLY]
+)
+@pytest.mark.parametrize("block", [None, 16], ids=["default-block", "16-byte-blocks"])
+def test_binary_ply_whose_header_does_not_match_its_bytes(
+    tmp_path, rng, capfd, monkeypatch, make, plyfile_rejects, message, block
+):
+    """Every element's bytes, to the end of the file exactly: a header count that does not match
+    the data is an error, never faces rotated as if they were points."""
+    if block is not None:  # rows across blocks, and rows longer than a block
+        monkeypatch.setattr(ply, "_WALK_BLOCK", block)
+    vertices = make_vertices(rng, 80, [("x", "f4"), ("y", "f4"), ("z", "f4")])
+    good = write_ply(tmp_path / "good.ply", vertices, faces=make_faces(rng, 20, 80)).read_bytes()
+    src = tmp_path / "in.ply"
+    src.write_bytes(make(good, tmp_path))
+    if plyfile_rejects:  # the file is really inconsistent, not just unusual
+        with pytest.raises((plyfile.PlyParseError, ValueError)):
+            plyfile.PlyData.read(str(src))
+    capfd.readouterr()
+    assert run_cli("rotate", src, tmp_path / "out.ply", *ROT_ARGS, "-q") == 1
+    one_error_line(capfd.readouterr().err, r"^quatbatch: error: .*" + message)
+    assert not (tmp_path / "out.ply").exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["good.ply", "in.ply"]
+
+
+@pytest.mark.parametrize("block", [None, 64], ids=["default-block", "64-byte-blocks"])
+def test_binary_ply_with_triangles_and_quads_in_runs(tmp_path, rng, monkeypatch, block):
+    """The list walk over long runs of equal rows and the rows between them, with rows across
+    block boundaries and rows longer than a block: the faces are copied whole, the vertices rotated."""
+    if block is not None:
+        monkeypatch.setattr(ply, "_WALK_BLOCK", block)
+    vertices = make_vertices(rng, 500, [("x", "f4"), ("y", "f4"), ("z", "f4")])
+    sizes = [3] * 3000 + [4, 3, 4, 4] * 50 + [3] * 10 + [5, 40, 3] + [4] * 2000 + [30]
+    faces = np.empty(len(sizes), dtype=[("vertex_indices", "O")])
+    faces["vertex_indices"] = [rng.integers(0, 500, size=k).astype(np.int32) for k in sizes]
+    src = write_ply(tmp_path / "in.ply", vertices, faces=faces, fmt="binary_big_endian")
+    out = tmp_path / "out.ply"
+    assert run_cli("rotate", src, out, *ROT_ARGS, "-q") == 0
+    start = len(header_of(src)) + 500 * 12
+    assert out.read_bytes()[start:] == src.read_bytes()[start:]
+    assert_points(xyz(plyfile.PlyData.read(str(out))["vertex"]), expected(xyz(vertices), ROT, np.float32))
+
+
 def test_bunny_round_trip_keeps_faces(tmp_path):
     if not BUNNY.exists():
         pytest.skip(f"{BUNNY} is not here (shared test data)")
@@ -503,6 +633,7 @@ def signal_after_first_chunk(monkeypatch, signum) -> list[int]:
 PAUSING_DRIVER = """
 import sys
 from quatbatch import cli
+from quatbatch.io import ply
 made = cli._transform
 def pausing(*args):
     transform, calls = made(*args), []

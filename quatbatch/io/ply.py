@@ -40,18 +40,22 @@ class PlyFile(PointFile):
     @classmethod
     def open(cls, path: Path) -> PlyFile:
         with open(path, "rb") as f:
-            try:
-                # plyfile's header parser on its own, without PlyData.read: read() would parse every
-                # element (a Python loop per face for list properties) only for us to copy the bytes.
-                ply = _compat.parse_ply_header(f)
-            except plyfile.PlyHeaderParseError as e:
-                raise InputError(f"{path}: malformed PLY header: {e}") from None
-            except UnicodeDecodeError:
-                raise InputError(f"{path}: malformed PLY header: it is not ASCII text") from None
-            header_len = f.tell()
-            f.seek(0)
-            header = f.read(header_len)
-            size = file_size(f)
+            return cls._open(f, path)
+
+    @classmethod
+    def _open(cls, f: BinaryIO, path: Path) -> PlyFile:
+        try:
+            # plyfile's header parser on its own, without PlyData.read: read() would parse every
+            # element (a Python loop per face for list properties) only for us to copy the bytes.
+            ply = _compat.parse_ply_header(f)
+        except plyfile.PlyHeaderParseError as e:
+            raise InputError(f"{path}: malformed PLY header: {e}") from None
+        except UnicodeDecodeError:
+            raise InputError(f"{path}: malformed PLY header: it is not ASCII text") from None
+        header_len = f.tell()
+        f.seek(0)
+        header = f.read(header_len)
+        size = file_size(f)
 
         elements = list(ply.elements)
         names = [e.name for e in elements]
@@ -117,6 +121,7 @@ class PlyFile(PointFile):
                 f"{path}: truncated: the header declares {vertex.count} vertices ({need} bytes with the header) "
                 f"but the file has {size} bytes"
             )
+        _check_binary_size(f, path, elements, ply.byte_order, header_len, size)
         return cls(vertex_start=start, record=record, **common)
 
     def stream(self, dst: BinaryIO, transform: Transform, chunk_size: int, on_chunk: OnChunk) -> None:
@@ -209,3 +214,159 @@ class PlyFile(PointFile):
                         "not a number"
                     )
         return InputError(f"{self.path}: a coordinate that is not a number near line {line_no + 1}")
+
+
+# -------------------------------------------------------------------------------------------
+# Binary layout: every element's bytes, to the end of the file exactly
+# -------------------------------------------------------------------------------------------
+
+#: bytes read at a time while walking the rows of an element with list properties
+_WALK_BLOCK = 1 << 22
+
+
+def _declared(elements) -> str:
+    """``100 vertices, 5 'edge' rows``: what a header declares, for messages."""
+    return ", ".join(f"{e.count} vertices" if e.name == "vertex" else f"{e.count} {e.name!r} rows" for e in elements)
+
+
+def _check_binary_size(f: BinaryIO, path: Path, elements, byte_order: str, header_len: int, size: int) -> None:
+    """Refuse a binary PLY whose size is not exactly its header plus the bytes of every element.
+
+    A count in the header that does not match the data would otherwise be read as it says: with
+    more vertices declared than written, the faces that follow would be "rotated" as points. A
+    fixed-size element takes ``count * record size`` bytes; an element with list properties
+    takes what its rows' lengths say, so those rows are walked (:func:`_list_element_end`).
+    """
+    if not any(isinstance(p, plyfile.PlyListProperty) for e in elements for p in e.properties):
+        need = header_len + sum(e.count * e.dtype(byte_order).itemsize for e in elements)
+        if size < need:
+            raise InputError(
+                f"{path}: truncated: the header declares {_declared(elements)} ({need} bytes with the header) "
+                f"but the file has {size} bytes"
+            )
+        if size > need:
+            raise InputError(
+                f"{path}: the header declares {_declared(elements)} ({need} bytes with the header) "
+                f"but the file has {size} bytes, {size - need} more than its elements hold"
+            )
+        return
+    end = header_len
+    for i, e in enumerate(elements):
+        if any(isinstance(p, plyfile.PlyListProperty) for p in e.properties):
+            end = _list_element_end(f, path, e, byte_order, end, size)
+            continue
+        end += e.count * e.dtype(byte_order).itemsize
+        if end > size:
+            raise InputError(
+                f"{path}: truncated: the header declares {_declared(elements[: i + 1])} ({end} bytes with the header "
+                f"and the elements before) but the file has {size} bytes"
+            )
+    if end != size:
+        raise InputError(
+            f"{path}: the header's elements end at byte {end} but the file has {size} bytes, "
+            f"{size - end} more than they hold"
+        )
+
+
+def _list_element_end(f: BinaryIO, path: Path, element, byte_order: str, start: int, size: int) -> int:
+    """Where a binary element with list properties that begins at byte ``start`` ends.
+
+    A row's size depends on its list lengths, so the rows are walked in order, each row's lengths
+    read from the file, a block at a time. After a row, the rows that follow with the same lengths
+    (a run of triangles, say) are checked at once with numpy and skipped, so a mesh of triangles
+    costs one numpy comparison per block; where runs are short (mixed polygons), the next rows are
+    walked one by one before numpy is tried again.
+
+    Raises:
+        InputError: a row that ends past the end of the file, or a negative list length.
+    """
+    order = "little" if byte_order == "<" or (byte_order == "=" and np.little_endian) else "big"
+    # each list property: (fixed bytes before it in the row, length size, signed length, item size, name)
+    lists: list[tuple[int, int, bool, int, str]] = []
+    fixed = 0
+    for prop in element.properties:
+        if isinstance(prop, plyfile.PlyListProperty):
+            length = np.dtype(prop.len_dtype)
+            lists.append((fixed, length.itemsize, length.kind == "i", np.dtype(prop.val_dtype).itemsize, prop.name))
+            fixed = 0
+        else:
+            fixed += np.dtype(prop.val_dtype).itemsize
+    tail = fixed  # fixed bytes after the last list
+
+    def row_end(buf: bytes, q: int, stop: int, row: int) -> int:
+        """The end of the row at ``q`` in ``buf``, or -1 where the row does not end by ``stop``."""
+        for before, length_size, signed, item_size, name in lists:
+            q += before
+            if q + length_size > stop:
+                return -1
+            n = buf[q] if length_size == 1 else int.from_bytes(buf[q : q + length_size], order)
+            if signed and n >= 1 << (8 * length_size - 1):
+                n -= 1 << (8 * length_size)
+                raise InputError(
+                    f"{path}: element {element.name!r} row {row + 1}: list {name!r} has a negative length ({n})"
+                )
+            q += length_size + n * item_size
+        q += tail
+        return q if q <= stop else -1
+
+    def run_length(buf: bytes, q: int, stride: int, m: int) -> int:
+        """How many of the ``m`` rows from ``q`` (``stride`` bytes apart) have the lengths of the row before."""
+        rows = np.frombuffer(buf, np.uint8, m * stride, q).reshape(m, stride)
+        same = np.ones(m, dtype=bool)
+        offset = 0
+        for before, length_size, _, item_size, _ in lists:
+            offset += before
+            raw = np.frombuffer(buf, np.uint8, length_size, q - stride + offset)
+            same &= (rows[:, offset : offset + length_size] == raw).all(axis=1)
+            n = int.from_bytes(raw.tobytes(), order)
+            offset += length_size + n * item_size
+        return m if same.all() else int(same.argmin())
+
+    def past_the_end(row: int) -> InputError:
+        return InputError(
+            f"{path}: truncated: the file ({size} bytes) ends in row {row + 1} of the {element.count} the header "
+            f"declares for element {element.name!r}"
+        )
+
+    def long_row_end(q: int, row: int) -> int:
+        """The end of the row at byte ``q`` of the file, longer than a block: its lengths read one by one."""
+        for before, length_size, signed, item_size, name in lists:
+            q += before
+            if q + length_size > size:
+                raise past_the_end(row)
+            f.seek(q)
+            n = int.from_bytes(f.read(length_size), order, signed=signed)
+            if n < 0:
+                raise InputError(
+                    f"{path}: element {element.name!r} row {row + 1}: list {name!r} has a negative length ({n})"
+                )
+            q += length_size + n * item_size
+        if q + tail > size:
+            raise past_the_end(row)
+        return q + tail
+
+    end, row, one_by_one = start, 0, 0
+    while row < element.count:
+        f.seek(end)
+        buf = f.read(min(_WALK_BLOCK, size - end))
+        q, stop = 0, len(buf)
+        while row < element.count:
+            r = row_end(buf, q, stop, row)
+            if r < 0:
+                break
+            stride, q, row = r - q, r, row + 1
+            if one_by_one:
+                one_by_one -= 1
+                continue
+            m = min(element.count - row, (stop - q) // stride)
+            if m:
+                run = run_length(buf, q, stride, m)
+                q, row = q + run * stride, row + run
+                one_by_one = 256 if run < 16 else 0
+        if q == 0:  # not one whole row in the block: a row longer than the block, or past the end
+            if stop == size - end:
+                raise past_the_end(row)
+            end, row = long_row_end(end, row), row + 1
+        else:
+            end += q
+    return end
