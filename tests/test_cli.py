@@ -423,6 +423,55 @@ def test_binary_ply_with_triangles_and_quads_in_runs(tmp_path, rng, monkeypatch,
     assert_points(xyz(plyfile.PlyData.read(str(out))["vertex"]), expected(xyz(vertices), ROT, np.float32))
 
 
+def _bytes_read_by_this_process() -> int | None:
+    """``rchar`` of /proc/self/io (Linux): every byte this process has read from files so far."""
+    try:
+        text = Path("/proc/self/io").read_text()
+    except OSError:
+        return None
+    return int(re.search(r"^rchar: (\d+)$", text, re.M).group(1))
+
+
+@pytest.mark.parametrize(
+    ("header", "message"),
+    [
+        (b"ply\nformat ascii 1.0\ncomment " + b"a" * 20_000_000, r"line 3 is longer than 8192 bytes$"),
+        (b"ply\r\nformat ascii 1.0\r\ncomment " + b"a" * 20_000_000 + b"\r\n", r"line 3 is longer than 8192 bytes$"),
+        (
+            b"ply\nformat binary_little_endian 1.0\n" + b"comment a line of a header that never ends\n" * 400_000,
+            r"no end_header line in its first 65536 bytes$",
+        ),
+    ],
+    ids=["20MB-line", "20MB-line-crlf", "400k-lines"],
+)
+def test_huge_ply_header_is_refused_after_a_bounded_read(tmp_path, capfd, header, message):
+    """A header line of 20 MB without a newline took 14 s to refuse (plyfile reads a header one
+    byte at a time); the command now reads at most its header limit of the file, whatever its size."""
+    src = tmp_path / "in.ply"
+    src.write_bytes(header)
+    capfd.readouterr()
+    before = _bytes_read_by_this_process()
+    assert run_cli("rotate", src, tmp_path / "out.ply", *ROT_ARGS) == 1
+    after = _bytes_read_by_this_process()
+    one_error_line(capfd.readouterr().err, r"^quatbatch: error: .*in\.ply: malformed PLY header: " + message)
+    if before is not None:
+        assert after - before < 1_000_000, after - before  # the file is 17-20 MB
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["in.ply"]
+
+
+def test_long_ply_header_within_the_limit_is_kept(tmp_path, rng):
+    """Five hundred comments (50 kB of header) are a header like any other: copied as they are."""
+    vertices = make_vertices(rng, 10, [("x", "f4"), ("y", "f4"), ("z", "f4")])
+    plyfile.PlyData(
+        [plyfile.PlyElement.describe(vertices, "vertex")], comments=[f"comment {i} " + "c" * 90 for i in range(500)]
+    ).write(str(tmp_path / "in.ply"))
+    src, out = tmp_path / "in.ply", tmp_path / "out.ply"
+    assert len(header_of(src)) > 50_000
+    assert run_cli("rotate", src, out, *ROT_ARGS, "-q") == 0
+    assert header_of(out) == header_of(src)
+    assert_points(xyz(plyfile.PlyData.read(str(out))["vertex"]), expected(xyz(vertices), ROT, np.float32))
+
+
 def test_bunny_round_trip_keeps_faces(tmp_path):
     if not BUNNY.exists():
         pytest.skip(f"{BUNNY} is not here (shared test data)")

@@ -8,6 +8,7 @@ At most one chunk of points is in memory at a time, whatever the file's size.
 
 from __future__ import annotations
 
+import io
 import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -21,6 +22,44 @@ from .common import InputError, OnChunk, PointFile, Transform, as_bytes, copy_ex
 
 #: the vertex properties that rotate, as triples; all other properties are copied
 ROTATED_TRIPLES = (("x", "y", "z"), ("nx", "ny", "nz"))
+
+#: The most of a file read as its header, and the longest header line. Real headers are a few
+#: hundred bytes; plyfile's parser reads one byte at a time (about 0.6 s a megabyte), so an
+#: unbounded header (a 20 MB line without a newline) took seconds to refuse.
+MAX_HEADER_BYTES = 1 << 16
+MAX_HEADER_LINE = 1 << 13
+
+
+def _read_header(f: BinaryIO, path: Path) -> bytes:
+    """The header's bytes, through the newline after ``end_header``, read with bounds.
+
+    A file that ends within the header, or does not start with ``ply`` and a newline, is given
+    back as read so far: plyfile's parser then says what is wrong, on which line.
+
+    Raises:
+        InputError: a header line longer than ``MAX_HEADER_LINE``, or no ``end_header`` line in
+            the first ``MAX_HEADER_BYTES`` bytes.
+    """
+    head = f.read(MAX_HEADER_BYTES + 1)
+    # the first line fixes the newline, as in plyfile: LF, CRLF or CR
+    newline = next((nl for nl in (b"\r\n", b"\n", b"\r") if head.startswith(b"ply" + nl)), None)
+    if newline is None:
+        return head[:MAX_HEADER_BYTES]
+    pos, line = 0, 0
+    while True:
+        line += 1
+        end = head.find(newline, pos, pos + MAX_HEADER_LINE + len(newline))
+        if end < 0:
+            if len(head) - pos > MAX_HEADER_LINE:
+                raise InputError(f"{path}: malformed PLY header: line {line} is longer than {MAX_HEADER_LINE} bytes")
+            if len(head) > MAX_HEADER_BYTES:
+                raise InputError(
+                    f"{path}: malformed PLY header: no end_header line in its first {MAX_HEADER_BYTES} bytes"
+                )
+            return head  # the file ends within the header
+        if head[pos:end] == b"end_header":
+            return head[: end + len(newline)]
+        pos = end + len(newline)
 
 
 @dataclass
@@ -44,17 +83,18 @@ class PlyFile(PointFile):
 
     @classmethod
     def _open(cls, f: BinaryIO, path: Path) -> PlyFile:
+        header = _read_header(f, path)
+        stream = io.BytesIO(header)
         try:
             # plyfile's header parser on its own, without PlyData.read: read() would parse every
             # element (a Python loop per face for list properties) only for us to copy the bytes.
-            ply = _compat.parse_ply_header(f)
+            ply = _compat.parse_ply_header(stream)
         except plyfile.PlyHeaderParseError as e:
             raise InputError(f"{path}: malformed PLY header: {e}") from None
         except UnicodeDecodeError:
             raise InputError(f"{path}: malformed PLY header: it is not ASCII text") from None
-        header_len = f.tell()
-        f.seek(0)
-        header = f.read(header_len)
+        header = header[: stream.tell()]
+        header_len = len(header)
         size = file_size(f)
 
         elements = list(ply.elements)
