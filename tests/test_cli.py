@@ -243,6 +243,45 @@ def test_ascii_ply_keeps_other_tokens_and_line_endings(tmp_path, rng):
     assert_points(xyz(b["vertex"]), expected(xyz(vertices), ROT, np.float32))
 
 
+@pytest.mark.parametrize("newline", [b"\r", b"\r\n"], ids=["CR", "CRLF"])
+def test_ascii_ply_with_cr_line_endings_round_trip(tmp_path, rng, newline):
+    """Old Mac (CR only) and Windows (CRLF) files, header and rows: plyfile reads them, so does the
+    command; the output keeps the endings, plyfile reads it back, and the inverse rotation gives
+    the points back."""
+    vertices = make_vertices(rng, 12)
+    lf = write_ply(tmp_path / "lf.ply", vertices, fmt="ascii", faces=make_faces(rng, 5, 12))
+    src = tmp_path / "in.ply"
+    src.write_bytes(lf.read_bytes().replace(b"\n", newline))
+    assert plyfile.PlyData.read(str(src))["vertex"].count == 12  # plyfile accepts it
+    turned, back = tmp_path / "turned.ply", tmp_path / "back.ply"
+    assert run_cli("rotate", src, turned, *ROT_ARGS, "-q", "--chunk-size", 5) == 0
+    assert run_cli("rotate", turned, back, *ROT_ARGS, "--frame", "-q") == 0
+
+    data = turned.read_bytes()
+    assert data.count(newline) == src.read_bytes().count(newline)  # one line for one line
+    if newline == b"\r":
+        assert b"\n" not in data
+    head = header_of_bytes(lf.read_bytes()).replace(b"\n", newline)
+    assert data.startswith(head)
+    faces = lambda path: path.read_bytes().split(newline)[-6:]  # noqa: E731 - the five face rows and ""
+    assert faces(turned) == faces(back) == faces(src)
+    t, b = plyfile.PlyData.read(str(turned)), plyfile.PlyData.read(str(back))
+    assert_points(xyz(t["vertex"]), expected(xyz(vertices), ROT, np.float32))
+    assert_points(xyz(b["vertex"]), xyz(vertices), computed_in=np.float32)  # two roundings
+    for fa, fb in zip(t["face"]["vertex_indices"], plyfile.PlyData.read(str(src))["face"]["vertex_indices"]):
+        np.testing.assert_array_equal(fa, fb)
+
+
+def test_ascii_ply_with_cr_line_endings_names_the_line_of_a_bad_row(tmp_path, capfd):
+    src = tmp_path / "in.ply"
+    src.write_bytes(BAD_FILES["short_row.ply"].replace(b"\n", b"\r"))
+    capfd.readouterr()
+    assert run_cli("rotate", src, tmp_path / "out.ply", *ROT_ARGS, "-q") == 1
+    one_error_line(
+        capfd.readouterr().err, r"in\.ply: line 9: expected 3 vertex values, got 2; .*out\.ply left unchanged$"
+    )
+
+
 def test_ply_without_normals_and_double_coordinates(tmp_path, rng):
     vertices = make_vertices(rng, 30, [("x", "f8"), ("y", "f8"), ("z", "f8"), ("alpha", "u1")])
     src = write_ply(tmp_path / "in.ply", vertices)
@@ -766,6 +805,12 @@ def _ply_text(*lines) -> bytes:
     return ("\n".join(lines) + "\n").encode()
 
 
+def _npy_bytes(header: str, data: bytes = b"") -> bytes:
+    """A version 1.0 .npy file with this header dictionary, whatever it says."""
+    text = header.encode() + b" " * (-(10 + len(header) + 1) % 64) + b"\n"
+    return b"\x93NUMPY\x01\x00" + len(text).to_bytes(2, "little") + text + data
+
+
 BAD_FILES = {
     "xy_only.ply": _ply_text(
         "ply", "format ascii 1.0", "element vertex 1", "property float x", "property float y", "end_header", "1 2"
@@ -826,6 +871,42 @@ BAD_FILES = {
     + bytes(13 + 12),
     "points.xyz": b"1 2 3\n",
     "not_npy.npy": b"1 2 3\n",
+    "negative_count.ply": _ply_text(
+        "ply", "format ascii 1.0", "element vertex -5", *(f"property float {c}" for c in "xyz"), "end_header"
+    ),
+    "negative_faces.ply": _ply_text(
+        "ply",
+        "format binary_little_endian 1.0",
+        "element vertex 1",
+        *(f"property float {c}" for c in "xyz"),
+        "element face -1",
+        "property list uchar int vertex_indices",
+        "end_header",
+    )
+    + bytes(12),
+    "repeated_property.ply": _ply_text(
+        "ply",
+        "format ascii 1.0",
+        "element vertex 1",
+        "property float x",
+        "property float x",
+        "property float y",
+        "property float z",
+        "end_header",
+        "1 2 3 4",
+    ),
+    "repeated_element.ply": _ply_text(
+        "ply",
+        "format ascii 1.0",
+        "element vertex 1",
+        *(f"property float {c}" for c in "xyz"),
+        "element vertex 1",
+        *(f"property float {c}" for c in "xyz"),
+        "end_header",
+        "1 2 3",
+        "4 5 6",
+    ),
+    "negative_shape.npy": _npy_bytes("{'descr': '<f8', 'fortran_order': False, 'shape': (-5, 3), }"),
 }
 BAD_ARRAYS = {
     "four_columns.npy": np.zeros((10, 4)),
@@ -927,6 +1008,36 @@ ERRORS = [
         r"points\.xyz: unsupported file type '\.xyz'; expected one of \.ply, \.npy$",
     ),
     ("not_npy", ["{d}/not_npy.npy", "{out}.npy", *ROT_ARGS], 1, r"not_npy\.npy: not a valid \.npy file: "),
+    (
+        "negative_count",
+        ["{d}/negative_count.ply", "{out}.ply", *ROT_ARGS],
+        1,
+        r"negative_count\.ply: malformed PLY header: line 3: element 'vertex' has a negative count \(-5\)$",
+    ),
+    (
+        "negative_faces",
+        ["{d}/negative_faces.ply", "{out}.ply", *ROT_ARGS],
+        1,
+        r"negative_faces\.ply: malformed PLY header: line 7: element 'face' has a negative count \(-1\)$",
+    ),
+    (
+        "repeated_property",
+        ["{d}/repeated_property.ply", "{out}.ply", *ROT_ARGS],
+        1,
+        r"repeated_property\.ply: malformed PLY header: line 5: element 'vertex' has two properties named 'x'$",
+    ),
+    (
+        "repeated_element",
+        ["{d}/repeated_element.ply", "{out}.ply", *ROT_ARGS],
+        1,
+        r"repeated_element\.ply: malformed PLY header: line 7: a second element named 'vertex'$",
+    ),
+    (
+        "npy_negative_shape",
+        ["{d}/negative_shape.npy", "{out}.npy", *ROT_ARGS],
+        1,
+        r"negative_shape\.npy: not a valid \.npy file: its shape \(-5, 3\) has a negative dimension$",
+    ),
     (
         "npy_shape",
         ["{d}/four_columns.npy", "{out}.npy", *ROT_ARGS],

@@ -40,6 +40,8 @@ class NpyFile(PointFile):
             data_start = f.tell()
             size = file_size(f)
 
+        if any(n < 0 for n in shape):  # numpy's header reader lets them through
+            raise InputError(f"{path}: not a valid .npy file: its shape {tuple(shape)} has a negative dimension")
         if dtype.kind != "f" or dtype.itemsize not in (2, 4, 8):
             raise InputError(f"{path}: expected a float16, float32 or float64 array, got {dtype}")
         if len(shape) == 0 or shape[-1] != 3:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import io
 import shutil
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import BinaryIO
@@ -62,12 +63,78 @@ def _read_header(f: BinaryIO, path: Path) -> bytes:
         pos = end + len(newline)
 
 
+def _lines(header: bytes) -> list[tuple[int, list[str]]]:
+    """The header's lines as (line number, words), split at the newline its first line ends with."""
+    newline = next((nl for nl in (b"\r\n", b"\n", b"\r") if header.startswith(b"ply" + nl)), b"\n")
+    text = header.decode("ascii", errors="replace")
+    return [(n, line.split()) for n, line in enumerate(text.split(newline.decode())[:-1], 1)]
+
+
+def _repeated_name(lines: list[tuple[int, list[str]]]) -> str | None:
+    """Where the header names an element twice, or one element's property twice (plyfile refuses
+    both with a ValueError that names neither), as ``line N: ...``; None if it does not."""
+    elements: set[str] = set()
+    element, properties = "", set()
+    for n, words in lines:
+        if words[:1] == ["element"] and len(words) > 1:
+            if words[1] in elements:
+                return f"line {n}: a second element named {words[1]!r}"
+            element, properties = words[1], set()
+            elements.add(element)
+        elif words[:1] == ["property"] and len(words) > 2:
+            if words[-1] in properties:
+                return f"line {n}: element {element!r} has two properties named {words[-1]!r}"
+            properties.add(words[-1])
+    return None
+
+
+class _Lines:
+    """The lines of a binary stream, each with its ending: LF, CRLF or a lone CR (old Mac files),
+    the universal newlines plyfile reads ASCII rows with (``bytes.splitlines``), read a block at a time."""
+
+    def __init__(self, src: BinaryIO, block: int = 1 << 20) -> None:
+        self.src, self.block = src, block
+        self.lines: list[bytes] = []
+        self.next = 0
+        self.carry = b""  # a line that may go on in the next block
+
+    def readline(self) -> bytes:
+        """The next line with its ending, or ``b""`` at the end of the stream."""
+        if self.next == len(self.lines) and not self._fill():
+            return b""
+        self.next += 1
+        return self.lines[self.next - 1]
+
+    def _fill(self) -> bool:
+        while True:
+            block = self.src.read(self.block)
+            data, self.carry = self.carry + block, b""
+            if not block:  # the end: what is left is the last line, without an ending
+                self.lines, self.next = ([data] if data else []), 0
+                return bool(data)
+            lines = data.splitlines(keepends=True)
+            if not lines[-1].endswith(b"\n"):  # no ending yet, or a CR that a LF may follow
+                self.carry = lines.pop()
+            if lines:
+                self.lines, self.next = lines, 0
+                return True
+
+    def rest(self) -> Iterator[bytes]:
+        """The bytes not yet returned as lines, to the end of the stream."""
+        yield b"".join(self.lines[self.next :]) + self.carry
+        self.lines, self.next, self.carry = [], 0, b""
+        while block := self.src.read(self.block):
+            yield block
+
+
 @dataclass
 class PlyFile(PointFile):
     """A PLY file: its header's bytes, where the vertex data start, and which properties rotate."""
 
     text: bool = False
     header: bytes = b""
+    #: how many lines the header has (LF, CRLF or CR)
+    header_lines: int = 0
     #: binary: byte offset of the vertex element; ASCII: number of lines before it after the header
     vertex_start: int = 0
     #: the vertex element's record dtype in the file's byte order (binary files)
@@ -93,11 +160,23 @@ class PlyFile(PointFile):
             raise InputError(f"{path}: malformed PLY header: {e}") from None
         except UnicodeDecodeError:
             raise InputError(f"{path}: malformed PLY header: it is not ASCII text") from None
+        except ValueError as e:  # plyfile's bare "two properties with same name" and the like
+            raise InputError(f"{path}: malformed PLY header: {_repeated_name(_lines(header)) or e}") from None
         header = header[: stream.tell()]
         header_len = len(header)
         size = file_size(f)
+        lines = _lines(header)
+        repeated = _repeated_name(lines)  # in case a plyfile release lets them through
+        if repeated:
+            raise InputError(f"{path}: malformed PLY header: {repeated}")
 
         elements = list(ply.elements)
+        for i, e in enumerate(elements):
+            if e.count < 0:  # plyfile reads "element vertex -5" as it stands
+                line = [n for n, words in lines if words[:1] == ["element"]][i]
+                raise InputError(
+                    f"{path}: malformed PLY header: line {line}: element {e.name!r} has a negative count ({e.count})"
+                )
         names = [e.name for e in elements]
         if "vertex" not in names:
             raise InputError(f"{path}: no 'vertex' element (elements: {', '.join(names) or 'none'})")
@@ -139,6 +218,7 @@ class PlyFile(PointFile):
             rotated=[", ".join(t) for t, _ in triples],
             text=ply.text,
             header=header,
+            header_lines=len(lines),
             names=prop_names,
             triples=triples,
         )
@@ -170,8 +250,8 @@ class PlyFile(PointFile):
                 self._stream_ascii(src, dst, transform, chunk_size, on_chunk)
             else:
                 self._stream_binary(src, dst, transform, chunk_size, on_chunk)
-            # whatever follows the vertex element (faces, ...) is copied as it is
-            shutil.copyfileobj(src, dst, 1 << 20)
+                # whatever follows the vertex element (faces, ...) is copied as it is
+                shutil.copyfileobj(src, dst, 1 << 20)
 
     def _stream_binary(self, src, dst, transform, chunk_size, on_chunk) -> None:
         copy_exact(src, dst, self.vertex_start, self.path)  # header and any elements before
@@ -204,9 +284,10 @@ class PlyFile(PointFile):
         # vertices. Only the rotated tokens are re-formatted; the others are copied as they were
         # written (tokens are re-joined with single spaces).
         dst.write(src.read(len(self.header)))
-        line_no = self.header.count(b"\n")
+        reader = _Lines(src)
+        line_no = self.header_lines
         for _ in range(self.vertex_start):
-            line = src.readline()
+            line = reader.readline()
             if not line:
                 raise InputError(f"{self.path}: unexpected end of file at line {line_no + 1}")
             dst.write(line)
@@ -217,15 +298,16 @@ class PlyFile(PointFile):
             n = min(chunk_size, self.count - start)
             rows, ends = [], []
             for k in range(n):
-                line = src.readline()
-                tokens = line.split()
+                line = reader.readline()
+                body = line.rstrip(b"\r\n")
+                tokens = body.split()
                 if len(tokens) != width:
                     where = f"line {line_no + k + 1}"
                     if not line:
                         raise InputError(f"{self.path}: unexpected end of file at {where} (vertex {start + k})")
                     raise InputError(f"{self.path}: {where}: expected {width} vertex values, got {len(tokens)}")
                 rows.append(tokens)
-                ends.append(b"\r\n" if line.endswith(b"\r\n") else b"\n" if line.endswith(b"\n") else b"")
+                ends.append(line[len(body) :])
             for cols, (_, dtype) in zip(columns, self.triples):
                 try:
                     v = np.array([[row[c] for c in cols] for row in rows], dtype=np.float64).astype(dtype)
@@ -241,6 +323,8 @@ class PlyFile(PointFile):
             dst.writelines(b" ".join(row) + end for row, end in zip(rows, ends))
             line_no += n
             on_chunk(n)
+        # whatever follows the vertex element (faces, ...) is copied as it is
+        dst.writelines(reader.rest())
 
     def _not_a_number(self, rows, cols, line_no) -> InputError:
         """The error for the first token of ``rows`` at ``cols`` that is not a number."""
