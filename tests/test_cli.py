@@ -632,6 +632,29 @@ def test_npy(tmp_path, rng, dtype, shape, order):
         np.testing.assert_allclose(got.astype(np.float64), want.astype(np.float64), rtol=1e-3, atol=1e-3)
 
 
+@pytest.mark.parametrize("version", [1, 2])
+def test_npy_header_longer_than_the_limit_is_refused_unread(tmp_path, capfd, version):
+    """A header length field is read before the header: one beyond numpy's own limit (10,000
+    bytes) is refused without reading the header (numpy reads it all first, up to 4 GB)."""
+    length = 60_000 if version == 1 else 20_000_000
+    src = tmp_path / "in.npy"
+    src.write_bytes(
+        b"\x93NUMPY" + bytes([version, 0]) + length.to_bytes(2 if version == 1 else 4, "little") + b" " * length
+    )
+    capfd.readouterr()
+    before = _bytes_read_by_this_process()
+    assert run_cli("rotate", src, tmp_path / "out.npy", *ROT_ARGS) == 1
+    after = _bytes_read_by_this_process()
+    one_error_line(
+        capfd.readouterr().err,
+        rf"^quatbatch: error: .*in\.npy: not a valid \.npy file: a header of {length} bytes, more than the 10000 "
+        r"quatbatch reads$",
+    )
+    if before is not None:
+        assert after - before < 100_000, after - before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["in.npy"]
+
+
 # -------------------------------------------------------------------------------------------
 # Output: atomic, in place, permissions
 # -------------------------------------------------------------------------------------------

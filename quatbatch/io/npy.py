@@ -11,6 +11,10 @@ import numpy as np
 
 from .common import InputError, OnChunk, PointFile, Transform, as_bytes, file_size, native, read_exact
 
+#: the longest .npy header read: numpy's own default limit (``max_header_size``); a (..., 3) array's
+#: header is under 200 bytes
+MAX_HEADER_BYTES = 10_000
+
 
 @dataclass
 class NpyFile(PointFile):
@@ -27,12 +31,20 @@ class NpyFile(PointFile):
         with open(path, "rb") as f:
             try:
                 version = fmt.read_magic(f)
-                if version == (1, 0):
-                    shape, fortran, dtype = fmt.read_array_header_1_0(f)
-                elif version == (2, 0):
-                    shape, fortran, dtype = fmt.read_array_header_2_0(f)
-                else:
+                if version not in ((1, 0), (2, 0)):
                     raise InputError(f"{path}: unsupported .npy format version {version[0]}.{version[1]}")
+                # numpy reads the whole header (up to 4 GB in version 2.0) before it checks its
+                # length against max_header_size: check the length field first
+                raw = f.read(2 if version == (1, 0) else 4)
+                length = int.from_bytes(raw, "little")
+                if length > MAX_HEADER_BYTES:
+                    raise InputError(
+                        f"{path}: not a valid .npy file: a header of {length} bytes, more than the "
+                        f"{MAX_HEADER_BYTES} quatbatch reads"
+                    )
+                f.seek(-len(raw), 1)  # numpy reads the field again (and says if it was cut short)
+                read = fmt.read_array_header_1_0 if version == (1, 0) else fmt.read_array_header_2_0
+                shape, fortran, dtype = read(f, max_header_size=MAX_HEADER_BYTES)
             except (ValueError, SyntaxError) as e:
                 if isinstance(e, InputError):
                     raise
