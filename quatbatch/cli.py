@@ -288,10 +288,12 @@ def _output_path(args: argparse.Namespace) -> Path:
         raise UsageError(f"OUT {out} is IN {inp}; pass --in-place to rewrite it")
     if out.suffix.lower() != inp.suffix.lower():
         raise UsageError(f"OUT {out} must be a {inp.suffix} file like IN; quatbatch does not convert formats")
-    real = Path(os.path.realpath(out))
-    if not real.parent.is_dir():
-        raise CliError(f"cannot write {out}: directory {real.parent} does not exist")
-    return real
+    try:
+        return qio.output_target(out)  # a regular file or none; a link's target
+    except qio.OutputError as e:
+        raise CliError(str(e)) from None
+    except OSError as e:
+        raise CliError(f"cannot write {out}: {e.strerror or e}") from None
 
 
 def _transform(q: torch.Tensor, args: argparse.Namespace, device: torch.device) -> qio.Transform:
@@ -371,6 +373,8 @@ def _rotate_command(args: argparse.Namespace) -> int:
                 source.stream(dst, transform, args.chunk_size, bar.update)
         except qio.InputError as e:
             raise CliError(f"{e}; {args.output or args.input} left unchanged") from None
+        except qio.OutputError as e:
+            raise CliError(f"{e}; nothing was written") from None
         except OSError as e:
             raise CliError(f"cannot write {args.output or args.input}: {e.strerror or e}") from None
     if not args.quiet:

@@ -9,14 +9,18 @@ real process (exit status, no traceback, signals, peak memory, the console scrip
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import math
 import os
 import re
 import shutil
 import signal
+import socket
+import stat
 import subprocess
 import sys
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -693,6 +697,123 @@ def test_output_through_a_symlink_writes_its_target(tmp_path, rng):
     np.testing.assert_allclose(np.load(tmp_path / "target.npy"), ROT.apply(points), rtol=0, atol=1e-13)
 
 
+def test_output_through_a_symlink_is_written_beside_its_target_and_keeps_the_link(tmp_path, rng, monkeypatch):
+    """A relative link in another directory: the temporary file goes beside the target (the rename
+    that replaces it must stay in one file system), the link stays a link, the target's mode stays."""
+    (tmp_path / "data").mkdir()
+    (tmp_path / "links").mkdir()
+    points = rng.normal(size=(6, 3))
+    np.save(tmp_path / "in.npy", points)
+    target, link = tmp_path / "data" / "target.npy", tmp_path / "links" / "out.npy"
+    np.save(target, np.zeros((1, 3)))
+    target.chmod(0o640)
+    link.symlink_to(Path("..") / "data" / "target.npy")
+    listings = []
+    made = cli._transform
+
+    def transform_that_looks(*args):
+        transform = made(*args)
+
+        def rotate(v):
+            listings.append({d: sorted(p.name for p in (tmp_path / d).iterdir()) for d in ("data", "links")})
+            return transform(v)
+
+        return rotate
+
+    monkeypatch.setattr(cli, "_transform", transform_that_looks)
+    assert run_cli("rotate", tmp_path / "in.npy", link, *ROT_ARGS, "-q") == 0
+    (during,) = listings
+    assert during["links"] == ["out.npy"]
+    assert (
+        [n for n in during["data"] if n != "target.npy"]
+        == [n for n in during["data"] if n.startswith(".target.npy.") and n.endswith(".quatbatch-tmp")]
+        != []
+    )
+    assert link.is_symlink() and os.readlink(link) == os.path.join("..", "data", "target.npy")
+    np.testing.assert_allclose(np.load(target), ROT.apply(points), rtol=0, atol=1e-13)
+    assert target.stat().st_mode & 0o777 == 0o640
+    assert sorted(p.name for p in (tmp_path / "data").iterdir()) == ["target.npy"]
+
+
+#: the kinds of file that are not regular files, as the messages name them
+SPECIAL_KINDS = [("fifo", "FIFO \\(named pipe\\)"), ("socket", "socket"), ("chardev", "character device")]
+
+
+def make_special_file(path: Path, kind: str) -> Path:
+    if kind == "fifo":
+        os.mkfifo(path)
+    elif kind == "socket":
+        with socket.socket(socket.AF_UNIX) as s:
+            s.bind(str(path))  # the node stays after the socket is closed
+    elif kind == "chardev":
+        try:
+            os.mknod(path, stat.S_IFCHR | 0o666, os.makedev(1, 3))  # the device /dev/null is
+        except PermissionError:
+            pytest.skip("creating a device node needs root")
+    elif kind == "directory":
+        path.mkdir()
+    return path
+
+
+@pytest.mark.parametrize("via_link", [False, True], ids=["itself", "through-a-symlink"])
+@pytest.mark.parametrize(("kind", "name"), SPECIAL_KINDS, ids=[k for k, _ in SPECIAL_KINDS])
+def test_input_that_is_not_a_regular_file_is_refused_unopened(tmp_path, capfd, kind, name, via_link):
+    """A FIFO with no writer used to block open() forever: IN's kind is checked before it is
+    opened (and the open itself cannot block), so the command answers at once."""
+    special = make_special_file(tmp_path / ("special.ply" if via_link else "in.ply"), kind)
+    src = tmp_path / "in.ply"
+    if via_link:
+        src.symlink_to(special)
+    done, had_to_unblock = threading.Event(), []
+
+    def unblock():  # should the command block opening the FIFO, give it a writer so that the test ends
+        if not done.wait(10) and kind == "fifo":
+            had_to_unblock.append(True)
+            with contextlib.suppress(OSError):
+                os.close(os.open(special, os.O_WRONLY | os.O_NONBLOCK))
+
+    watchdog = threading.Thread(target=unblock, daemon=True)
+    watchdog.start()
+    capfd.readouterr()
+    try:
+        status = run_cli("rotate", src, tmp_path / "out.ply", *ROT_ARGS)
+    finally:
+        done.set()
+        watchdog.join()
+    assert not had_to_unblock, "the command blocked in open() on the FIFO"
+    assert status == 1
+    what = rf"it links to .*special\.ply, a {name}" if via_link else f"Is a {name}"
+    one_error_line(capfd.readouterr().err, rf"^quatbatch: error: cannot read .*in\.ply: {what}, not a regular file$")
+    assert not (tmp_path / "out.ply").exists()
+
+
+@pytest.mark.parametrize("via_link", [False, True], ids=["itself", "through-a-symlink"])
+@pytest.mark.parametrize(
+    ("kind", "name"), SPECIAL_KINDS + [("directory", "directory")], ids=[k for k, _ in SPECIAL_KINDS] + ["directory"]
+)
+def test_output_that_is_not_a_regular_file_is_refused_before_writing(tmp_path, rng, capfd, kind, name, via_link):
+    """OUT -> a device node was replaced by a regular file (as root, OUT -> /dev/null would replace
+    /dev/null): OUT, links followed, must be a regular file or absent, checked before any output."""
+    src = write_ply(tmp_path / "in.ply", make_vertices(rng, 5))
+    special = make_special_file(tmp_path / ("special.ply" if via_link else "out.ply"), kind)
+    out = tmp_path / "out.ply"
+    if via_link:
+        out.symlink_to(special)
+    before = os.lstat(special)
+    listing = sorted(p.name for p in tmp_path.iterdir())
+    capfd.readouterr()
+    assert run_cli("rotate", src, out, *ROT_ARGS) == 1
+    if via_link:
+        what = rf"it links to .*special\.ply, a {name}, not a regular file"
+    else:
+        what = "Is a directory" if kind == "directory" else f"Is a {name}, not a regular file"
+    one_error_line(capfd.readouterr().err, rf"^quatbatch: error: cannot write .*out\.ply: {what}$")
+    after = os.lstat(special)
+    assert (after.st_ino, after.st_mode, after.st_rdev) == (before.st_ino, before.st_mode, before.st_rdev)
+    assert out.is_symlink() == via_link
+    assert sorted(p.name for p in tmp_path.iterdir()) == listing  # no temporary either
+
+
 def test_failure_mid_file_leaves_out_and_in_unchanged(tmp_path, rng, capfd):
     """An ASCII file that ends early fails after chunks were written: OUT keeps its old bytes."""
     src = write_ply(tmp_path / "in.ply", make_vertices(rng, 30), fmt="ascii")
@@ -743,6 +864,7 @@ def signal_after_first_chunk(monkeypatch, signum) -> list[int]:
 #: holds it), says so on stdout and waits for its stdin, so the test can signal it there.
 PAUSING_DRIVER = """
 import sys
+import threading
 from quatbatch import cli
 from quatbatch.io import ply
 made = cli._transform

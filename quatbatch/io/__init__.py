@@ -11,9 +11,12 @@ array to the rotated ``(n, 3)`` array, so this package is plain numpy and plyfil
 
 from .common import InputError as InputError
 from .common import OnChunk as OnChunk
+from .common import OutputError as OutputError
 from .common import PointFile as PointFile
 from .common import Transform as Transform
 from .common import atomic_output as atomic_output
+from .common import open_input as open_input
+from .common import output_target as output_target
 from .formats import FORMATS as FORMATS
 from .formats import SUFFIXES as SUFFIXES
 from .formats import open_points as open_points
@@ -28,9 +31,12 @@ __all__ = [
     "InputError",
     "NpyFile",
     "OnChunk",
+    "OutputError",
     "PlyFile",
     "PointFile",
     "Transform",
     "atomic_output",
+    "open_input",
     "open_points",
+    "output_target",
 ]

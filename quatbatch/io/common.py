@@ -28,6 +28,10 @@ class InputError(ValueError):
     """A file that cannot be read as points; the message names the file and what is wrong."""
 
 
+class OutputError(ValueError):
+    """A path that cannot be written as a point file; the message names it and what is wrong."""
+
+
 @dataclass
 class PointFile:
     """A point file whose header has been read: what ``stream`` will rotate, and how much."""
@@ -85,6 +89,89 @@ def file_size(f: BinaryIO) -> int:
 
 
 # -------------------------------------------------------------------------------------------
+# Kinds of file: only regular files are read and replaced
+# -------------------------------------------------------------------------------------------
+
+_KINDS = (
+    (stat.S_ISDIR, "directory"),
+    (stat.S_ISFIFO, "FIFO (named pipe)"),
+    (stat.S_ISSOCK, "socket"),
+    (stat.S_ISCHR, "character device"),
+    (stat.S_ISBLK, "block device"),
+)
+
+
+def _kind(mode: int) -> str:
+    return next((name for test, name in _KINDS if test(mode)), "special file")
+
+
+def _not_regular(verb: str, path: Path, mode: int) -> str:
+    """``cannot read in.ply: Is a FIFO (named pipe), not a regular file``, naming a link's target."""
+    kind = _kind(mode)
+    if os.path.islink(path):
+        return f"cannot {verb} {path}: it links to {os.path.realpath(path)}, a {kind}, not a regular file"
+    if kind == "directory":  # as the system says it (EISDIR)
+        return f"cannot {verb} {path}: Is a directory"
+    return f"cannot {verb} {path}: Is a {kind}, not a regular file"
+
+
+def open_input(path: Path) -> BinaryIO:
+    """Open a regular file for reading, refusing every other kind before it is opened.
+
+    A FIFO with no writer would block ``open`` forever, a device could be read without end or
+    with side effects (a tape rewinds), a directory cannot be read at all. The kind is checked
+    with ``stat`` first (links followed); the file is then opened non-blocking and checked again
+    on the open descriptor, so one swapped in between cannot block or be read either.
+
+    Raises:
+        InputError: ``path`` is not a regular file; the message names its kind (and a link's target).
+        OSError: it cannot be opened (missing, no permission, ...).
+    """
+    mode = os.stat(path).st_mode
+    if not stat.S_ISREG(mode):
+        raise InputError(_not_regular("read", path, mode))
+    fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0))
+    try:
+        mode = os.fstat(fd).st_mode
+        if not stat.S_ISREG(mode):
+            raise InputError(_not_regular("read", path, mode))
+        if hasattr(os, "set_blocking"):
+            os.set_blocking(fd, True)  # no effect on regular files, but reads are plain again
+        return os.fdopen(fd, "rb")
+    except BaseException:
+        os.close(fd)
+        raise
+
+
+def output_target(path: Path) -> Path:
+    """The file that writing ``path`` replaces: links followed, a regular file or absent.
+
+    Replacing ``path`` is a rename over it, so whatever ``path`` resolves to would become a
+    regular file: a device node, a FIFO or a socket must be refused before anything is written
+    (as root, an OUT that links to /dev/null would otherwise replace /dev/null). Through a link,
+    the target is written and the link kept.
+
+    Returns:
+        The resolved path, whose directory exists.
+
+    Raises:
+        OutputError: the target exists and is not a regular file, or its directory does not exist.
+        OSError: the target cannot be examined (a loop of links, no permission, ...).
+    """
+    real = Path(os.path.realpath(path))
+    try:
+        mode = os.stat(real).st_mode
+    except (FileNotFoundError, NotADirectoryError):
+        mode = None
+    if mode is not None and not stat.S_ISREG(mode):
+        raise OutputError(_not_regular("write", path, mode))
+    if not real.parent.is_dir():
+        what = "is not a directory" if real.parent.exists() else "does not exist"
+        raise OutputError(f"cannot write {path}: directory {real.parent} {what}")
+    return real
+
+
+# -------------------------------------------------------------------------------------------
 # Atomic output
 # -------------------------------------------------------------------------------------------
 
@@ -122,6 +209,11 @@ def atomic_output(path: Path) -> Iterator[BinaryIO]:
             f.flush()
             os.fchmod(f.fileno(), mode)  # mkstemp creates 0o600
             os.fsync(f.fileno())
+        # what was checked before writing (output_target) may have been replaced since
+        with contextlib.suppress(FileNotFoundError):
+            mode = os.lstat(path).st_mode
+            if not stat.S_ISREG(mode):
+                raise OutputError(_not_regular("write", path, mode))
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):

@@ -9,7 +9,7 @@ from typing import BinaryIO
 
 import numpy as np
 
-from .common import InputError, OnChunk, PointFile, Transform, as_bytes, file_size, native, read_exact
+from .common import InputError, OnChunk, PointFile, Transform, as_bytes, file_size, native, open_input, read_exact
 
 #: the longest .npy header read: numpy's own default limit (``max_header_size``); a (..., 3) array's
 #: header is under 200 bytes
@@ -28,7 +28,7 @@ class NpyFile(PointFile):
     @classmethod
     def open(cls, path: Path) -> NpyFile:
         fmt = np.lib.format
-        with open(path, "rb") as f:
+        with open_input(path) as f:
             try:
                 version = fmt.read_magic(f)
                 if version not in ((1, 0), (2, 0)):
@@ -89,7 +89,7 @@ class NpyFile(PointFile):
             np.lib.format.write_array_header_2_0(dst, header)
         rows_buf = np.empty((min(chunk_size, self.count), 3), self.dtype)
         col_buf = np.empty(min(chunk_size, self.count), self.dtype) if self.fortran else None
-        with open(self.path, "rb") as src:
+        with open_input(self.path) as src:
             src.seek(self.data_start)
             for start in range(0, self.count, chunk_size):
                 n = min(chunk_size, self.count - start)

@@ -19,7 +19,18 @@ import numpy as np
 import plyfile
 
 from .. import _compat
-from .common import InputError, OnChunk, PointFile, Transform, as_bytes, copy_exact, file_size, native, read_exact
+from .common import (
+    InputError,
+    OnChunk,
+    PointFile,
+    Transform,
+    as_bytes,
+    copy_exact,
+    file_size,
+    native,
+    open_input,
+    read_exact,
+)
 
 #: the vertex properties that rotate, as triples; all other properties are copied
 ROTATED_TRIPLES = (("x", "y", "z"), ("nx", "ny", "nz"))
@@ -145,7 +156,7 @@ class PlyFile(PointFile):
 
     @classmethod
     def open(cls, path: Path) -> PlyFile:
-        with open(path, "rb") as f:
+        with open_input(path) as f:
             return cls._open(f, path)
 
     @classmethod
@@ -245,7 +256,7 @@ class PlyFile(PointFile):
         return cls(vertex_start=start, record=record, **common)
 
     def stream(self, dst: BinaryIO, transform: Transform, chunk_size: int, on_chunk: OnChunk) -> None:
-        with open(self.path, "rb") as src:
+        with open_input(self.path) as src:
             if self.text:
                 self._stream_ascii(src, dst, transform, chunk_size, on_chunk)
             else:
