@@ -4,7 +4,9 @@
 
 The file is read and rotated ``--chunk-size`` points at a time, so memory stays bounded whatever
 its size. OUT is written to a temporary file beside it and renamed over it only once complete: a
-failure, Ctrl-C or SIGTERM leaves OUT as it was (absent, or its old contents) and IN untouched.
+failure, Ctrl-C, SIGTERM or any other catchable signal that would end the process leaves OUT as it
+was (absent, or its old contents) and IN untouched. IN must be a regular file, OUT (links
+followed) a regular file or a new name.
 Errors are one line on stderr and a nonzero exit status: 2 for bad arguments, 1 for unreadable or
 unsupported input and failed output, 128 + N when stopped by signal N.
 
@@ -66,7 +68,7 @@ class CliError(Exception):
 
 
 class _Signalled(BaseException):
-    """SIGINT, SIGTERM or SIGHUP, raised where the program is, so cleanup code runs."""
+    """A signal that would end the process, raised where the program is, so cleanup code runs."""
 
     def __init__(self, signum: int) -> None:
         super().__init__(signum)
@@ -312,10 +314,52 @@ def _transform(q: torch.Tensor, args: argparse.Namespace, device: torch.device) 
     return transform
 
 
+#: Signals whose default action does not end the process (ignore, stop, continue), and the two
+#: that cannot be caught. Python cannot ask the system for a signal's default action, so these
+#: are named; everything else signal.valid_signals() lists ends the process by default.
+_NOT_ENDING = ("SIGCHLD", "SIGCLD", "SIGCONT", "SIGURG", "SIGWINCH", "SIGTSTP", "SIGTTIN", "SIGTTOU", "SIGINFO")
+_UNCATCHABLE = ("SIGKILL", "SIGSTOP")
+#: The faults a bad instruction raises (and abort()): a Python handler runs only once the C code
+#: that faulted returns, which it does not, so they keep their default (and faulthandler's).
+_FAULTS = ("SIGSEGV", "SIGBUS", "SIGFPE", "SIGILL", "SIGTRAP", "SIGSYS", "SIGEMT", "SIGABRT", "SIGIOT")
+
+
+def _ending_signals() -> list[int]:
+    """Every signal that would end this process now and that a handler can catch.
+
+    From ``signal.valid_signals()`` (real-time signals included), less the signals that do not
+    end a process by default, the uncatchable and the faults; and only those this process leaves
+    at their default action (SIGINT's is Python's KeyboardInterrupt handler). An ignored signal
+    stays ignored: Python ignores SIGPIPE (a write to a closed pipe raises instead), ``nohup``
+    ignores SIGHUP; a handler someone else installed stays theirs.
+    """
+    skip = {getattr(signal, n) for n in _NOT_ENDING + _UNCATCHABLE + _FAULTS if hasattr(signal, n)}
+    ending = []
+    for s in sorted(signal.valid_signals()):
+        if s in skip:
+            continue
+        try:
+            handler = signal.getsignal(s)
+        except (OSError, ValueError):
+            continue
+        if handler is signal.SIG_DFL or (s == signal.SIGINT and handler is signal.default_int_handler):
+            ending.append(s)
+    return ending
+
+
+def _signal_name(signum: int) -> str:
+    try:
+        return signal.Signals(signum).name
+    except ValueError:  # real-time signals between SIGRTMIN and SIGRTMAX have no names of their own
+        rtmin = getattr(signal, "SIGRTMIN", None)
+        return f"SIGRTMIN+{signum - rtmin}" if rtmin is not None and signum > rtmin else f"signal {signum}"
+
+
 @contextlib.contextmanager
 def _signals_as_exceptions() -> Iterator[None]:
-    """Turn the first SIGINT, SIGTERM or SIGHUP into :class:`_Signalled`; ignore later ones, so
-    that a second Ctrl-C cannot interrupt the cleanup the first one started."""
+    """Turn the first of the signals that would end the process (:func:`_ending_signals`) into
+    :class:`_Signalled`, so that the cleanup code runs; ignore later ones, so that a second
+    Ctrl-C cannot interrupt the cleanup the first one started. The handlers are given back after."""
     if threading.current_thread() is not threading.main_thread():  # signal.signal needs it
         yield
         return
@@ -326,9 +370,10 @@ def _signals_as_exceptions() -> Iterator[None]:
             fired.append(signum)
             raise _Signalled(signum)
 
-    names = ("SIGINT", "SIGTERM", "SIGHUP")
-    previous = {s: signal.signal(s, handler) for s in (getattr(signal, n) for n in names if hasattr(signal, n))}
+    previous = {}
     try:
+        for s in _ending_signals():
+            previous[s] = signal.signal(s, handler)
         yield
     finally:
         for s, h in previous.items():
@@ -413,7 +458,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         _say(f"quatbatch: error: {e}")
         return 1
     except _Signalled as e:
-        _say(f"quatbatch: stopped by {signal.Signals(e.signum).name}; nothing was written")
+        _say(f"quatbatch: stopped by {_signal_name(e.signum)}; nothing was written")
         return 128 + e.signum
     except Exception as e:  # a bug: still one line, never a traceback
         _say(f"quatbatch: error: unexpected {type(e).__name__}: {e}")

@@ -850,6 +850,8 @@ def signal_after_first_chunk(monkeypatch, signum) -> list[int]:
             nonlocal calls
             calls += 1
             if calls == 2:
+                if signal.getsignal(signum) in (signal.SIG_DFL, None):  # it would end pytest itself
+                    pytest.fail(f"signal {signum} is left to its default action")
                 fired.append(signum)
                 signal.raise_signal(signum)  # a real signal: its handler runs before the next bytecode
             return transform(v)
@@ -882,8 +884,10 @@ sys.exit(cli.main(sys.argv[1:]))
 """
 
 
-def test_sigterm_mid_way_leaves_out_absent_and_in_intact(tmp_path, rng):
-    """A real process, stopped by SIGTERM from outside while it waits after its first chunk."""
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGQUIT, signal.SIGUSR1], ids=lambda s: s.name)
+def test_signal_mid_way_leaves_out_absent_and_in_intact(tmp_path, rng, signum):
+    """A real process, stopped by a signal from outside while it waits after its first chunk:
+    SIGTERM, and two whose default action would end it without cleanup (SIGQUIT dumps core)."""
     src = write_ply(tmp_path / "in.ply", make_vertices(rng, 1000), faces=make_faces(rng, 10, 1000))
     before = sha(src)
     out = tmp_path / "out.ply"
@@ -898,13 +902,13 @@ def test_sigterm_mid_way_leaves_out_absent_and_in_intact(tmp_path, rng):
         assert proc.stdout.readline() == "first chunk written\n", proc.stderr.read()
         # the temporary file exists now, with the first chunk in it
         assert any(p.name.endswith(".quatbatch-tmp") for p in tmp_path.iterdir())
-        proc.send_signal(signal.SIGTERM)
+        proc.send_signal(signum)
         _, stderr = proc.communicate(timeout=30)
     finally:
         proc.kill()
         proc.wait()
-    assert proc.returncode == 128 + signal.SIGTERM
-    one_error_line(stderr, r"^quatbatch: stopped by SIGTERM; nothing was written$")
+    assert proc.returncode == 128 + signum
+    one_error_line(stderr, rf"^quatbatch: stopped by {signum.name}; nothing was written$")
     assert not out.exists()
     assert sha(src) == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["in.ply"]
@@ -926,6 +930,88 @@ def test_ctrl_c_mid_way_leaves_the_old_out(tmp_path, rng, capfd, monkeypatch):
     assert sha(src) == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["in.ply", "out.ply"]
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # restored
+
+
+def _rt(offset: int) -> signal.Signals | int:
+    return signal.SIGRTMIN + offset if hasattr(signal, "SIGRTMIN") else signal.SIGUSR2
+
+
+CAUGHT = [
+    ("SIGTERM", signal.SIGTERM),
+    ("SIGHUP", signal.SIGHUP),
+    ("SIGQUIT", signal.SIGQUIT),
+    ("SIGUSR1", signal.SIGUSR1),
+    ("SIGUSR2", signal.SIGUSR2),
+    ("SIGALRM", signal.SIGALRM),
+    ("SIGVTALRM", signal.SIGVTALRM),
+    ("SIGXCPU", signal.SIGXCPU),
+    ("SIGRTMIN+3", _rt(3)),
+]
+
+
+@pytest.mark.parametrize(("name", "signum"), CAUGHT, ids=[n for n, _ in CAUGHT])
+def test_every_catchable_ending_signal_removes_the_temporary(tmp_path, rng, capfd, monkeypatch, name, signum):
+    """One policy for every signal that would end the process and can be caught (the README
+    promises that only uncatchable kills leave the temporary file): each stops the run with one
+    line and 128 + N, OUT keeps its old contents, the handlers are given back afterwards."""
+    src = write_ply(tmp_path / "in.ply", make_vertices(rng, 500))
+    out = tmp_path / "out.ply"
+    out.write_bytes(b"previous contents")
+    fired = signal_after_first_chunk(monkeypatch, signum)
+    capfd.readouterr()
+    status = run_cli("rotate", src, out, *ROT_ARGS, "--chunk-size", 100, "-q")
+    assert fired
+    assert status == 128 + signum
+    one_error_line(capfd.readouterr().err, rf"^quatbatch: stopped by {re.escape(name)}; nothing was written$")
+    assert out.read_bytes() == b"previous contents"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["in.ply", "out.ply"]
+    assert signal.getsignal(signum) is signal.SIG_DFL  # given back
+
+
+def test_the_signal_policy_is_derived_from_the_platforms_signals():
+    """Every catchable signal left at a default action that ends the process, and none other."""
+    policy = set(cli._ending_signals())
+    for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT, signal.SIGUSR1, signal.SIGALRM):
+        assert s in policy, s
+    if hasattr(signal, "SIGRTMIN"):
+        assert set(range(signal.SIGRTMIN, signal.SIGRTMAX + 1)) <= policy
+    never = ["SIGKILL", "SIGSTOP", "SIGCHLD", "SIGCONT", "SIGWINCH", "SIGURG", "SIGTSTP", "SIGTTIN", "SIGTTOU"]
+    never += ["SIGSEGV", "SIGBUS", "SIGFPE", "SIGILL", "SIGABRT"]  # faults: the default (and faulthandler) keep them
+    assert not policy & {getattr(signal, n) for n in never if hasattr(signal, n)}
+    assert signal.SIGPIPE not in policy  # Python ignores it: writes to a closed pipe raise instead
+
+
+@pytest.mark.parametrize(
+    "signum", [signal.SIGPIPE, signal.SIGHUP], ids=["SIGPIPE-as-Python-sets-it", "SIGHUP-under-nohup"]
+)
+def test_an_ignored_signal_stays_ignored(tmp_path, rng, monkeypatch, signum):
+    """Python ignores SIGPIPE; nohup ignores SIGHUP for the command: such a signal mid-way leaves
+    the run going to its complete output, as without quatbatch's handlers."""
+    previous = signal.signal(signum, signal.SIG_IGN)
+    try:
+        src = write_ply(tmp_path / "in.ply", make_vertices(rng, 500))
+        made = cli._transform
+        sent = []
+
+        def transform_that_signals(*args):
+            transform = made(*args)
+
+            def rotate(v):
+                if not sent:
+                    sent.append(signal.getsignal(signum))
+                    signal.raise_signal(signum)
+                return transform(v)
+
+            return rotate
+
+        monkeypatch.setattr(cli, "_transform", transform_that_signals)
+        assert run_cli("rotate", src, tmp_path / "out.ply", *ROT_ARGS, "--chunk-size", 100, "-q") == 0
+        assert sent == [signal.SIG_IGN]
+        assert signal.getsignal(signum) is signal.SIG_IGN
+    finally:
+        signal.signal(signum, previous)
+    assert plyfile.PlyData.read(str(tmp_path / "out.ply"))["vertex"].count == 500
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["in.ply", "out.ply"]
 
 
 def test_quiet_prints_nothing_and_the_summary_otherwise(tmp_path, rng, capfd):
