@@ -460,6 +460,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except _Signalled as e:
         _say(f"quatbatch: stopped by {_signal_name(e.signum)}; nothing was written")
         return 128 + e.signum
+    except KeyboardInterrupt:  # before the handlers are in place, or in a thread, which has none
+        _say("quatbatch: stopped by SIGINT; nothing was written")
+        return 128 + signal.SIGINT
     except Exception as e:  # a bug: still one line, never a traceback
         _say(f"quatbatch: error: unexpected {type(e).__name__}: {e}")
         return 1

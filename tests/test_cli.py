@@ -21,6 +21,7 @@ import stat
 import subprocess
 import sys
 import threading
+import time
 from pathlib import Path
 
 import numpy as np
@@ -1480,6 +1481,99 @@ def test_top_level_usage_errors(capfd):
 # -------------------------------------------------------------------------------------------
 # Real processes: the module, the console script, peak memory
 # -------------------------------------------------------------------------------------------
+
+
+#: ``quatbatch rotate ...`` as the console script runs it, with the import of torch (which
+#: ``import quatbatch`` starts) announced on stdout and slowed, so the test can press Ctrl-C then.
+SLOW_START_DRIVER = """
+import sys, time
+class SlowTorch:
+    def find_spec(self, name, path=None, target=None):
+        if name == "torch":
+            print("importing torch", flush=True)
+            time.sleep(60)
+        return None
+sys.meta_path.insert(0, SlowTorch())
+from importlib.metadata import entry_points
+(script,) = [e for e in entry_points(group="console_scripts") if e.name == "quatbatch"]
+sys.exit(script.load()())
+"""
+
+
+def test_ctrl_c_while_starting_exits_quietly_with_status_130(tmp_path, rng):
+    """Ctrl-C in the first second, while torch and Warp import, printed a 20-40 line traceback
+    (the console script imported them before any of quatbatch's code could catch it)."""
+    src = write_ply(tmp_path / "in.ply", make_vertices(rng, 5))
+    proc = subprocess.Popen(
+        [sys.executable, "-c", SLOW_START_DRIVER, "rotate", src, tmp_path / "out.ply", *ROT_ARGS],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert proc.stdout.readline() == "importing torch\n", proc.stderr.read()
+        proc.send_signal(signal.SIGINT)
+        _, stderr = proc.communicate(timeout=30)
+    finally:
+        proc.kill()
+        proc.wait()
+    one_error_line(stderr, r"^quatbatch: stopped by SIGINT while starting; nothing was written$")
+    assert proc.returncode == 130
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["in.ply"]
+
+
+def test_ctrl_c_while_starting_in_process(monkeypatch, capfd):
+    """The same in this process: the launcher's import step interrupted."""
+    import _quatbatch_cli
+
+    def interrupted():
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(_quatbatch_cli, "_import_command", interrupted)
+    capfd.readouterr()
+    try:
+        status = _quatbatch_cli.main(["rotate", "in.ply", "out.ply", *ROT_ARGS])
+    except KeyboardInterrupt:  # uncaught, it would stop the whole test session
+        pytest.fail("the KeyboardInterrupt went through the launcher")
+    assert status == 130
+    one_error_line(capfd.readouterr().err, r"^quatbatch: stopped by SIGINT while starting; nothing was written$")
+
+
+def test_ctrl_c_while_starting_that_a_library_swallows(monkeypatch, capfd):
+    """torch's C code imports numpy and clears whatever error that raises: a Ctrl-C at that
+    moment was lost and the command ran on (exit 0). The launcher remembers it and stops."""
+    import _quatbatch_cli
+
+    def import_that_swallows():
+        try:
+            signal.raise_signal(signal.SIGINT)
+            time.sleep(0)  # the handler runs here at the latest
+        except KeyboardInterrupt:
+            pass
+        return cli
+
+    monkeypatch.setattr(_quatbatch_cli, "_import_command", import_that_swallows)
+    capfd.readouterr()
+    assert _quatbatch_cli.main(["rotate", "in.ply", "out.ply", *ROT_ARGS]) == 130
+    one_error_line(capfd.readouterr().err, r"^quatbatch: stopped by SIGINT while starting; nothing was written$")
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+def test_ctrl_c_before_the_command_installs_its_handlers(monkeypatch, capfd):
+    """A KeyboardInterrupt that reaches cli.main before its signal policy is in place (or in a
+    thread, where there is none) is one line and 130 too, never a traceback."""
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cli, "build_parser", interrupted)
+    capfd.readouterr()
+    try:
+        status = run_cli("rotate", "in.ply", "out.ply", *ROT_ARGS)
+    except KeyboardInterrupt:  # uncaught, it would stop the whole test session
+        pytest.fail("the KeyboardInterrupt went through cli.main")
+    assert status == 130
+    one_error_line(capfd.readouterr().err, r"^quatbatch: stopped by SIGINT; nothing was written$")
 
 
 def test_console_script_on_a_binary_ply(tmp_path, rng):
