@@ -12,6 +12,8 @@ this module (nor Dask).
 
 from __future__ import annotations
 
+import math
+import numbers
 import threading
 
 import numpy as np
@@ -51,6 +53,53 @@ def _rotate_block(points, q, *, frame, method, assume_unit, device):
     return out.cpu().numpy()
 
 
+def _device(device) -> str:
+    """``device`` as the string each block is moved to: a CPU or CUDA device, checked here."""
+    if not isinstance(device, (str, torch.device)):
+        raise TypeError(f"Expected `device` to be a str or torch.device, got {type(device).__name__} {device!r}.")
+    try:
+        parsed = torch.device(device)
+    except RuntimeError:  # not a device string torch knows
+        parsed = None
+    if parsed is None or parsed.type not in ("cpu", "cuda"):  # quatbatch's kernels run on these two
+        raise ValueError(f"Expected `device` to be 'cpu', 'cuda' or 'cuda:N', got {device!r}.")
+    return str(parsed)
+
+
+def _real_array(q):
+    """``q`` as a numpy or Dask array of real numbers (floats or integers), refusing what is not.
+
+    ``np.asarray(q, dtype=float)`` would take a None as NaN and drop the imaginary part of a
+    complex number with only a warning; those are refused here, with the element's index.
+    """
+    if isinstance(q, torch.Tensor):
+        q = q.detach().cpu()
+        q = (q.to(torch.float64) if q.is_floating_point() else q).numpy()  # numpy has no bfloat16
+    elif q is None or isinstance(q, (str, bytes)):
+        got = "None" if q is None else f"{type(q).__name__} {q!r}"
+        raise TypeError(
+            f"Expected `q` to be an array of quaternions (numpy, torch, Dask or nested sequences of numbers), got {got}."
+        )
+    elif not isinstance(q, da.Array):
+        try:
+            q = np.asarray(q)
+        except ValueError as e:  # ragged nesting
+            raise ValueError(
+                f"Expected `q` to be an array of shape (..., 4), got a nested sequence that is not one ({e})."
+            ) from None
+    kind = q.dtype.kind
+    if kind == "O" and isinstance(q, np.ndarray):
+        for index, value in np.ndenumerate(q):
+            if not isinstance(value, numbers.Real) or isinstance(value, (bool, np.bool_)):
+                where = ", ".join(map(str, index))
+                raise TypeError(f"Expected `q` to hold real numbers, got {value!r} at q[{where}].")
+        return q.astype(np.float64)
+    if kind not in "fiu":
+        what = {"c": "complex numbers", "b": "booleans", "U": "strings", "S": "strings"}.get(kind, "values")
+        raise TypeError(f"Expected `q` to hold real numbers, got {what} ({q.dtype.str if kind in 'US' else q.dtype}).")
+    return q
+
+
 def rotate(
     points,
     q,
@@ -67,10 +116,12 @@ def rotate(
 
     Args:
         points: ``(..., 3)`` float32 or float64 Dask array (or numpy array, wrapped with Dask's
-            default chunks). The last axis is made one chunk if it is not.
+            default chunks). The last axis is made one chunk if it is not. Chunks of unknown
+            size (nan, as a boolean mask leaves them) are kept as they are.
         q: one quaternion ``(4,)``, or quaternions ``(..., 4)`` whose batch shape broadcasts to the
             batch shape of ``points`` (one per point, say): scalar first ``(w, x, y, z)``, any
-            nonzero length. A numpy, torch or Dask array; cast to the dtype of ``points``.
+            nonzero length. A numpy, torch or Dask array (or nested sequences) of real numbers;
+            cast to the dtype of ``points``.
         frame: apply the coordinate-frame rotation ``q^-1 v q`` (:func:`quatbatch.rotate_frame`)
             instead of ``q v q^-1``.
         method: ``"sandwich"``, ``"rodrigues"`` or ``"matrix"`` (see :func:`quatbatch.rotate`).
@@ -82,8 +133,12 @@ def rotate(
 
     Raises:
         ValueError: ``points`` not ``(..., 3)``, ``q`` not ``(..., 4)`` or not broadcasting to the
-            points, an unknown ``method``.
-        TypeError: ``points`` not float32 or float64, ``frame``/``assume_unit`` not bools.
+            points, an unknown ``method``, a ``device`` other than CPU or CUDA; one quaternion per
+            point where the sizes of the points' chunks are unknown (after a boolean mask: call
+            ``points.compute_chunk_sizes()`` first; one quaternion needs no sizes).
+        TypeError: ``points`` not float32 or float64, ``q`` not real numbers (a string, None in
+            it, complex numbers), ``frame``/``assume_unit`` not bools, ``device`` not a str or
+            ``torch.device``.
     """
     points = points if isinstance(points, da.Array) else da.asarray(points)
     if points.ndim == 0 or points.shape[-1] != 3:
@@ -92,17 +147,14 @@ def rotate(
         raise TypeError(f"Expected `points` to be float32 or float64, got {points.dtype}.")
     if not isinstance(frame, bool):
         raise TypeError(f"Expected `frame` to be a bool, got {type(frame).__name__}.")
-    if isinstance(q, torch.Tensor):
-        q = q.detach().cpu().numpy()
-    q = q.astype(points.dtype) if isinstance(q, da.Array) else np.asarray(q, dtype=points.dtype)
+    device = _device(device)
+    q = _real_array(q).astype(points.dtype)
     if q.ndim == 0 or q.shape[-1] != 4:
         raise ValueError(f"Expected `q` to have shape (..., 4), got {tuple(q.shape)}.")
-    batch = tuple(points.shape[:-1])
-    try:
-        fits = np.broadcast_shapes(tuple(q.shape[:-1]), batch) == batch
-    except ValueError:
-        fits = False
-    if not fits:
+    batch, q_batch = tuple(points.shape[:-1]), tuple(q.shape[:-1])
+    if len(q_batch) > len(batch) or any(
+        n != 1 and m != n and not (math.isnan(m) or math.isnan(n)) for m, n in zip(batch[::-1], q_batch[::-1])
+    ):
         raise ValueError(
             f"Expected the batch shape of `q` {tuple(q.shape)} to broadcast to that of `points` {tuple(points.shape)}."
         )
@@ -113,13 +165,29 @@ def rotate(
     check(torch.zeros(0, 4, dtype=dtype), torch.zeros(0, 3, dtype=dtype), method=method, assume_unit=assume_unit)
 
     points = points.rechunk({points.ndim - 1: 3})
-    kwargs = dict(frame=frame, method=method, assume_unit=assume_unit, device=str(device))
+    kwargs = dict(frame=frame, method=method, assume_unit=assume_unit, device=device)
     # token: the name the graph and dashboard show for these tasks
     common = dict(token="quatbatch-rotate", dtype=points.dtype, meta=np.empty((0,) * points.ndim, dtype=points.dtype))
-    if q.ndim == 1:  # one quaternion: a constant of every task, not an array to align
-        q = np.asarray(q.compute() if isinstance(q, da.Array) else q)
+    if all(n == 1 for n in q_batch):  # one quaternion: a constant of every task, not an array to align
+        q = np.asarray(q.compute() if isinstance(q, da.Array) else q).reshape(4)
+        # map_blocks keeps the blocks as they are, unknown sizes (nan, after a boolean mask) included
         return da.map_blocks(_rotate_block, points, q=q, **common, **kwargs)
-    q = da.broadcast_to(da.asarray(q), batch + (4,)).rechunk(points.chunks[:-1] + ((4,),))
+
+    # One quaternion per point (or per row, column, ...): q's blocks must match the points' along
+    # every axis where q has more than one, so those sizes must be known; along the others q keeps
+    # its size 1 (one chunk), which blockwise hands to every block and the library broadcasts.
+    lead = len(batch) - len(q_batch)  # q's batch axes are the points' last ones
+    for name, array, first in (("points", points, lead), ("q", q, 0)):
+        for axis, n in enumerate(q_batch):
+            if isinstance(array, da.Array) and n != 1 and any(math.isnan(c) for c in array.chunks[first + axis]):
+                raise ValueError(
+                    f"Expected `{name}` to have known chunk sizes along axis {first + axis}, where `q` has one "
+                    f"quaternion per point, got {array.chunks[first + axis]}; call .compute_chunk_sizes() on it "
+                    "first, or pass one quaternion of shape (4,)."
+                )
+    q = q.reshape((1,) * lead + tuple(q.shape))
+    chunks = tuple((1,) if n == 1 else points.chunks[axis] for axis, n in enumerate(q.shape[:-1])) + ((4,),)
+    q = q.rechunk(chunks) if isinstance(q, da.Array) else da.from_array(q, chunks=chunks)
     # Blockwise over the batch axes, which points and q share; their last axes (3 and 4) differ,
     # so they get indices of their own, each a single chunk.
     batch_index = "abcdefghijklmnopqrstuvw"[: len(batch)]

@@ -105,14 +105,156 @@ def test_numpy_points_and_unchunked_last_axis(rng):
         ),
         (lambda p, q: qd.rotate(p, q, frame=1), TypeError, r"Expected `frame` to be a bool, got int"),
         (lambda p, q: qd.rotate(p, q, assume_unit="yes"), TypeError, r"Expected `assume_unit` to be a bool, got str"),
+        # what q holds, at the call rather than silently (None became NaN, complex lost its imaginary part)
+        (
+            lambda p, q: qd.rotate(p, "1,0,0,0"),
+            TypeError,
+            r"^Expected `q` to be an array of quaternions \(numpy, torch, Dask or nested sequences of numbers\), "
+            r"got str '1,0,0,0'\.$",
+        ),
+        (lambda p, q: qd.rotate(p, None), TypeError, r"^Expected `q` to be an array of quaternions .*, got None\.$"),
+        (
+            lambda p, q: qd.rotate(p, [1.0, None, 0.0, 0.0]),
+            TypeError,
+            r"^Expected `q` to hold real numbers, got None at q\[1\]\.$",
+        ),
+        (
+            lambda p, q: qd.rotate(p, [[1, 0, 0, 0], [0.5, 0.5, "0.5", 0.5]]),
+            TypeError,
+            r"^Expected `q` to hold real numbers, got strings \(<U\d+\)\.$",
+        ),
+        (
+            lambda p, q: qd.rotate(p, np.array([1 + 2j, 0, 0, 0])),
+            TypeError,
+            r"^Expected `q` to hold real numbers, got complex numbers \(complex128\)\.$",
+        ),
+        (
+            lambda p, q: qd.rotate(p, [1 + 2j, 0, 0, 0]),
+            TypeError,
+            r"^Expected `q` to hold real numbers, got complex numbers \(complex128\)\.$",
+        ),
+        (
+            lambda p, q: qd.rotate(p, torch.tensor([1, 0, 0, 0], dtype=torch.complex64)),
+            TypeError,
+            r"^Expected `q` to hold real numbers, got complex numbers \(complex64\)\.$",
+        ),
+        (
+            lambda p, q: qd.rotate(p, da.from_array(np.array([1j, 0, 0, 0]))),
+            TypeError,
+            r"^Expected `q` to hold real numbers, got complex numbers \(complex128\)\.$",
+        ),
+        (
+            lambda p, q: qd.rotate(p, [True, False, False, False]),
+            TypeError,
+            r"^Expected `q` to hold real numbers, got booleans \(bool\)\.$",
+        ),
+        (
+            lambda p, q: qd.rotate(p, [[1, 0, 0, 0], [1, 0, 0]]),
+            ValueError,
+            r"^Expected `q` to be an array of shape \(\.\.\., 4\), got a nested sequence that is not one ",
+        ),
+        # the device, at the call rather than on some worker
+        (
+            lambda p, q: qd.rotate(p, q, device="tpu"),
+            ValueError,
+            r"^Expected `device` to be 'cpu', 'cuda' or 'cuda:N', got 'tpu'\.$",
+        ),
+        (
+            lambda p, q: qd.rotate(p, q, device="meta"),
+            ValueError,
+            r"^Expected `device` to be 'cpu', 'cuda' or 'cuda:N', got 'meta'\.$",
+        ),
+        (
+            lambda p, q: qd.rotate(p, q, device=torch.device("meta")),
+            ValueError,
+            r"^Expected `device` to be 'cpu', 'cuda' or 'cuda:N', got device\(type='meta'\)\.$",
+        ),
+        (
+            lambda p, q: qd.rotate(p, q, device=0),
+            TypeError,
+            r"^Expected `device` to be a str or torch\.device, got int 0\.$",
+        ),
     ],
-    ids=["points-shape", "q-shape", "q-batch", "points-dtype", "method", "frame", "assume_unit"],
+    ids=[
+        "points-shape",
+        "q-shape",
+        "q-batch",
+        "points-dtype",
+        "method",
+        "frame",
+        "assume_unit",
+        "q-str",
+        "q-None",
+        "q-holding-None",
+        "q-holding-a-str",
+        "q-complex-numpy",
+        "q-complex-list",
+        "q-complex-torch",
+        "q-complex-dask",
+        "q-bool",
+        "q-ragged",
+        "device-tpu",
+        "device-meta",
+        "device-torch-meta",
+        "device-int",
+    ],
 )
 def test_errors_are_raised_when_the_graph_is_built(rng, call, error, match):
     points = da.from_array(rng.normal(size=(40, 3)), chunks=10)
     q = quaternions(rng, 40)
     with pytest.raises(error, match=match):
         call(points, q)
+
+
+def test_integer_quaternions_are_numbers_like_any_other(rng):
+    points = rng.normal(size=(20, 3))
+    out = qd.rotate(da.from_array(points, chunks=7), [0, 0, 0, 2]).compute()  # a half turn about z
+    np.testing.assert_allclose(out, points * [-1, -1, 1], rtol=0, atol=1e-15)
+
+
+@pytest.mark.parametrize("q_shape", [(4,), (1, 4)], ids=["q-(4,)", "q-(1,4)"])
+def test_unknown_chunk_sizes_with_one_quaternion(rng, q_shape):
+    """Points selected by a mask have unknown chunk sizes (nan): one quaternion, shared by every
+    block, needs none of them (it failed with "'float' object cannot be interpreted as an integer")."""
+    points = rng.normal(size=(1000, 3))
+    x = da.from_array(points, chunks=(300, 3))
+    selected = x[x[:, 0] > 0]
+    assert np.isnan(selected.shape[0])
+    q = quaternions(rng, 1, "non_unit").reshape(q_shape)
+    lazy = qd.rotate(selected, q)
+    assert len(lazy.chunks[0]) == 4 and all(np.isnan(c) for c in lazy.chunks[0])  # still unknown, lazily
+    assert lazy.chunks[1] == (3,) and lazy.dtype == np.float64
+    out = lazy.compute()
+    assert_close(out, reference(q.reshape(4), points[points[:, 0] > 0]), np.float64)
+
+
+def test_unknown_chunk_sizes_along_an_axis_q_does_not_vary_on(rng):
+    """(rows, 30, 3) points with the rows selected by a mask, one quaternion per column: q
+    broadcasts along the unknown axis, so it still aligns with the blocks."""
+    points = rng.normal(size=(20, 30, 3))
+    x = da.from_array(points, chunks=(7, 11, 3))
+    keep = points[:, 0, 0] > 0
+    q = quaternions(rng, 30)
+    out = qd.rotate(x[da.from_array(keep, chunks=7)], q).compute()
+    assert_close(out, reference(np.broadcast_to(q, (int(keep.sum()), 30, 4)), points[keep]), np.float64)
+
+
+@pytest.mark.parametrize("which", ["points", "q", "both"])
+def test_unknown_chunk_sizes_where_a_quaternion_per_point_cannot_be_aligned(rng, which):
+    points = rng.normal(size=(100, 3))
+    q = quaternions(rng, 100)
+    x, qx = da.from_array(points, chunks=30), da.from_array(q, chunks=(30, 4))
+    mask = x[:, 0] > 0
+    p_in = x[mask] if which in ("points", "both") else x
+    q_in = qx[mask] if which in ("q", "both") else q
+    name = "q" if which == "q" else "points"
+    with pytest.raises(
+        ValueError,
+        match=rf"^Expected `{name}` to have known chunk sizes along axis 0, where `q` has one quaternion per point, "
+        r"got \(nan, nan, nan, nan\); call \.compute_chunk_sizes\(\) on it first, or pass one quaternion of shape "
+        r"\(4,\)\.$",
+    ):
+        qd.rotate(p_in, q_in)
 
 
 def test_on_a_local_cluster_of_two_worker_processes(rng):
