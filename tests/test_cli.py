@@ -9,12 +9,15 @@ real process (exit status, no traceback, signals, peak memory, the console scrip
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import math
 import os
 import re
 import shutil
 import signal
+import socket
+import stat
 import subprocess
 import sys
 import threading
@@ -29,6 +32,7 @@ from scipy.spatial.transform import Rotation
 
 import quatbatch as qb
 from quatbatch import cli
+from quatbatch.io import ply
 
 HAS_CUDA = torch.cuda.is_available()
 # The worktree or clone sits next to shared/ (…/work/<checkout>/tests/test_cli.py).
@@ -244,6 +248,45 @@ def test_ascii_ply_keeps_other_tokens_and_line_endings(tmp_path, rng):
     assert_points(xyz(b["vertex"]), expected(xyz(vertices), ROT, np.float32))
 
 
+@pytest.mark.parametrize("newline", [b"\r", b"\r\n"], ids=["CR", "CRLF"])
+def test_ascii_ply_with_cr_line_endings_round_trip(tmp_path, rng, newline):
+    """Old Mac (CR only) and Windows (CRLF) files, header and rows: plyfile reads them, so does the
+    command; the output keeps the endings, plyfile reads it back, and the inverse rotation gives
+    the points back."""
+    vertices = make_vertices(rng, 12)
+    lf = write_ply(tmp_path / "lf.ply", vertices, fmt="ascii", faces=make_faces(rng, 5, 12))
+    src = tmp_path / "in.ply"
+    src.write_bytes(lf.read_bytes().replace(b"\n", newline))
+    assert plyfile.PlyData.read(str(src))["vertex"].count == 12  # plyfile accepts it
+    turned, back = tmp_path / "turned.ply", tmp_path / "back.ply"
+    assert run_cli("rotate", src, turned, *ROT_ARGS, "-q", "--chunk-size", 5) == 0
+    assert run_cli("rotate", turned, back, *ROT_ARGS, "--frame", "-q") == 0
+
+    data = turned.read_bytes()
+    assert data.count(newline) == src.read_bytes().count(newline)  # one line for one line
+    if newline == b"\r":
+        assert b"\n" not in data
+    head = header_of_bytes(lf.read_bytes()).replace(b"\n", newline)
+    assert data.startswith(head)
+    faces = lambda path: path.read_bytes().split(newline)[-6:]  # noqa: E731 - the five face rows and ""
+    assert faces(turned) == faces(back) == faces(src)
+    t, b = plyfile.PlyData.read(str(turned)), plyfile.PlyData.read(str(back))
+    assert_points(xyz(t["vertex"]), expected(xyz(vertices), ROT, np.float32))
+    assert_points(xyz(b["vertex"]), xyz(vertices), computed_in=np.float32)  # two roundings
+    for fa, fb in zip(t["face"]["vertex_indices"], plyfile.PlyData.read(str(src))["face"]["vertex_indices"]):
+        np.testing.assert_array_equal(fa, fb)
+
+
+def test_ascii_ply_with_cr_line_endings_names_the_line_of_a_bad_row(tmp_path, capfd):
+    src = tmp_path / "in.ply"
+    src.write_bytes(BAD_FILES["short_row.ply"].replace(b"\n", b"\r"))
+    capfd.readouterr()
+    assert run_cli("rotate", src, tmp_path / "out.ply", *ROT_ARGS, "-q") == 1
+    one_error_line(
+        capfd.readouterr().err, r"in\.ply: line 9: expected 3 vertex values, got 2; .*out\.ply left unchanged$"
+    )
+
+
 def test_ply_without_normals_and_double_coordinates(tmp_path, rng):
     vertices = make_vertices(rng, 30, [("x", "f8"), ("y", "f8"), ("z", "f8"), ("alpha", "u1")])
     src = write_ply(tmp_path / "in.ply", vertices)
@@ -293,6 +336,184 @@ def test_dtype_option_sets_compute_precision_and_output_keeps_file_type(tmp_path
     b = plyfile.PlyData.read(str(out))
     assert b["vertex"]["x"].dtype == np.float32
     assert_points(xyz(b["vertex"]), expected(xyz(vertices), ROT, np.float32), computed_in=np.dtype(dtype).type)
+
+
+def _with_vertex_count(data: bytes, old: int, new: int) -> bytes:
+    return data.replace(f"element vertex {old}\n".encode(), f"element vertex {new}\n".encode(), 1)
+
+
+def _signed_length_faces(tmp_path: Path, lengths) -> bytes:
+    """Three float vertices, then faces whose list lengths are signed chars (the last may be -1)."""
+    head = _ply_text(
+        "ply",
+        "format binary_little_endian 1.0",
+        "element vertex 3",
+        *(f"property float {c}" for c in "xyz"),
+        f"element face {len(lengths)}",
+        "property list char int vertex_indices",
+        "end_header",
+    )
+    rows = b"".join(np.int8(k).tobytes() + np.arange(max(k, 0), dtype="<i4").tobytes() for k in lengths)
+    return head + np.zeros(9, "<f4").tobytes() + rows
+
+
+#: (name, the bytes of a binary PLY made from an honest one with 80 vertices and 20 faces,
+#: whether plyfile's reader rejects it too, the end of the one-line error)
+MISMATCHED_PLY = [
+    (
+        "more_vertices_than_held",  # the issue: face bytes would be rotated as vertices
+        lambda good, tmp: _with_vertex_count(good, 80, 90),
+        True,
+        r"in\.ply: (truncated: the file \(\d+ bytes\) ends in row \d+ of the 20 the header declares for element 'face'"
+        r"|the header's elements end at byte \d+ but the file has \d+ bytes, \d+ more than they hold)$",
+    ),
+    (
+        "fewer_vertices_than_held",
+        lambda good, tmp: _with_vertex_count(good, 80, 70),
+        True,
+        r"in\.ply: (truncated: the file \(\d+ bytes\) ends in row \d+ of the 20 the header declares for element 'face'"
+        r"|the header's elements end at byte \d+ but the file has \d+ bytes, \d+ more than they hold"
+        r"|element 'face' row \d+: list 'vertex_indices' has a negative length \(-?\d+\))$",
+    ),
+    (
+        "faces_cut_short",
+        lambda good, tmp: good[:-3],
+        True,
+        r"in\.ply: truncated: the file \(\d+ bytes\) ends in row 20 of the 20 the header declares for element 'face'$",
+    ),
+    (
+        "bytes_after_the_faces",
+        lambda good, tmp: good + bytes(5),
+        False,  # plyfile ignores what follows the last element
+        r"in\.ply: the header's elements end at byte (\d+) but the file has \d+ bytes, 5 more than they hold$",
+    ),
+    (
+        "bytes_after_the_vertices",
+        lambda good, tmp: (
+            good[: good.index(b"element face")]
+            + b"end_header\n"
+            + good[len(header_of_bytes(good)) :][: 80 * 12]
+            + bytes(7)
+        ),
+        False,
+        r"in\.ply: the header declares 80 vertices \(\d+ bytes with the header\) but the file has \d+ bytes, 7 more "
+        r"than its elements hold$",
+    ),
+    (
+        "fixed_element_cut_short",
+        lambda good, tmp: (
+            good[: good.index(b"element face")]
+            + b"element edge 5\nproperty int vertex1\nproperty int vertex2\nend_header\n"
+            + good[len(header_of_bytes(good)) :][: 80 * 12]
+            + bytes(8 * 4)
+        ),
+        True,
+        r"in\.ply: truncated: the header declares 80 vertices, 5 'edge' rows \(\d+ bytes with the header\) but the file "
+        r"has \d+ bytes$",
+    ),
+    (
+        "negative_list_length",
+        lambda good, tmp: _signed_length_faces(tmp, [3, 4, -1]),
+        True,
+        r"in\.ply: element 'face' row 3: list 'vertex_indices' has a negative length \(-1\)$",
+    ),
+]
+
+
+def header_of_bytes(data: bytes) -> bytes:
+    return data[: data.index(b"end_header") + len(b"end_header\n")]
+
+
+@pytest.mark.parametrize(
+    ("make", "plyfile_rejects", "message"), [c[1:] for c in MISMATCHED_PLY], ids=[c[0] for c in MISMATCHED_PLY]
+)
+@pytest.mark.parametrize("block", [None, 16], ids=["default-block", "16-byte-blocks"])
+def test_binary_ply_whose_header_does_not_match_its_bytes(
+    tmp_path, rng, capfd, monkeypatch, make, plyfile_rejects, message, block
+):
+    """Every element's bytes, to the end of the file exactly: a header count that does not match
+    the data is an error, never faces rotated as if they were points."""
+    if block is not None:  # rows across blocks, and rows longer than a block
+        monkeypatch.setattr(ply, "_WALK_BLOCK", block)
+    vertices = make_vertices(rng, 80, [("x", "f4"), ("y", "f4"), ("z", "f4")])
+    good = write_ply(tmp_path / "good.ply", vertices, faces=make_faces(rng, 20, 80)).read_bytes()
+    src = tmp_path / "in.ply"
+    src.write_bytes(make(good, tmp_path))
+    if plyfile_rejects:  # the file is really inconsistent, not just unusual
+        with pytest.raises((plyfile.PlyParseError, ValueError)):
+            plyfile.PlyData.read(str(src))
+    capfd.readouterr()
+    assert run_cli("rotate", src, tmp_path / "out.ply", *ROT_ARGS, "-q") == 1
+    one_error_line(capfd.readouterr().err, r"^quatbatch: error: .*" + message)
+    assert not (tmp_path / "out.ply").exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["good.ply", "in.ply"]
+
+
+@pytest.mark.parametrize("block", [None, 64], ids=["default-block", "64-byte-blocks"])
+def test_binary_ply_with_triangles_and_quads_in_runs(tmp_path, rng, monkeypatch, block):
+    """The list walk over long runs of equal rows and the rows between them, with rows across
+    block boundaries and rows longer than a block: the faces are copied whole, the vertices rotated."""
+    if block is not None:
+        monkeypatch.setattr(ply, "_WALK_BLOCK", block)
+    vertices = make_vertices(rng, 500, [("x", "f4"), ("y", "f4"), ("z", "f4")])
+    sizes = [3] * 3000 + [4, 3, 4, 4] * 50 + [3] * 10 + [5, 40, 3] + [4] * 2000 + [30]
+    faces = np.empty(len(sizes), dtype=[("vertex_indices", "O")])
+    faces["vertex_indices"] = [rng.integers(0, 500, size=k).astype(np.int32) for k in sizes]
+    src = write_ply(tmp_path / "in.ply", vertices, faces=faces, fmt="binary_big_endian")
+    out = tmp_path / "out.ply"
+    assert run_cli("rotate", src, out, *ROT_ARGS, "-q") == 0
+    start = len(header_of(src)) + 500 * 12
+    assert out.read_bytes()[start:] == src.read_bytes()[start:]
+    assert_points(xyz(plyfile.PlyData.read(str(out))["vertex"]), expected(xyz(vertices), ROT, np.float32))
+
+
+def _bytes_read_by_this_process() -> int | None:
+    """``rchar`` of /proc/self/io (Linux): every byte this process has read from files so far."""
+    try:
+        text = Path("/proc/self/io").read_text()
+    except OSError:
+        return None
+    return int(re.search(r"^rchar: (\d+)$", text, re.M).group(1))
+
+
+@pytest.mark.parametrize(
+    ("header", "message"),
+    [
+        (b"ply\nformat ascii 1.0\ncomment " + b"a" * 20_000_000, r"line 3 is longer than 8192 bytes$"),
+        (b"ply\r\nformat ascii 1.0\r\ncomment " + b"a" * 20_000_000 + b"\r\n", r"line 3 is longer than 8192 bytes$"),
+        (
+            b"ply\nformat binary_little_endian 1.0\n" + b"comment a line of a header that never ends\n" * 400_000,
+            r"no end_header line in its first 65536 bytes$",
+        ),
+    ],
+    ids=["20MB-line", "20MB-line-crlf", "400k-lines"],
+)
+def test_huge_ply_header_is_refused_after_a_bounded_read(tmp_path, capfd, header, message):
+    """A header line of 20 MB without a newline took 14 s to refuse (plyfile reads a header one
+    byte at a time); the command now reads at most its header limit of the file, whatever its size."""
+    src = tmp_path / "in.ply"
+    src.write_bytes(header)
+    capfd.readouterr()
+    before = _bytes_read_by_this_process()
+    assert run_cli("rotate", src, tmp_path / "out.ply", *ROT_ARGS) == 1
+    after = _bytes_read_by_this_process()
+    one_error_line(capfd.readouterr().err, r"^quatbatch: error: .*in\.ply: malformed PLY header: " + message)
+    if before is not None:
+        assert after - before < 1_000_000, after - before  # the file is 17-20 MB
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["in.ply"]
+
+
+def test_long_ply_header_within_the_limit_is_kept(tmp_path, rng):
+    """Five hundred comments (50 kB of header) are a header like any other: copied as they are."""
+    vertices = make_vertices(rng, 10, [("x", "f4"), ("y", "f4"), ("z", "f4")])
+    plyfile.PlyData(
+        [plyfile.PlyElement.describe(vertices, "vertex")], comments=[f"comment {i} " + "c" * 90 for i in range(500)]
+    ).write(str(tmp_path / "in.ply"))
+    src, out = tmp_path / "in.ply", tmp_path / "out.ply"
+    assert len(header_of(src)) > 50_000
+    assert run_cli("rotate", src, out, *ROT_ARGS, "-q") == 0
+    assert header_of(out) == header_of(src)
+    assert_points(xyz(plyfile.PlyData.read(str(out))["vertex"]), expected(xyz(vertices), ROT, np.float32))
 
 
 def test_bunny_round_trip_keeps_faces(tmp_path):
@@ -416,6 +637,29 @@ def test_npy(tmp_path, rng, dtype, shape, order):
         np.testing.assert_allclose(got.astype(np.float64), want.astype(np.float64), rtol=1e-3, atol=1e-3)
 
 
+@pytest.mark.parametrize("version", [1, 2])
+def test_npy_header_longer_than_the_limit_is_refused_unread(tmp_path, capfd, version):
+    """A header length field is read before the header: one beyond numpy's own limit (10,000
+    bytes) is refused without reading the header (numpy reads it all first, up to 4 GB)."""
+    length = 60_000 if version == 1 else 20_000_000
+    src = tmp_path / "in.npy"
+    src.write_bytes(
+        b"\x93NUMPY" + bytes([version, 0]) + length.to_bytes(2 if version == 1 else 4, "little") + b" " * length
+    )
+    capfd.readouterr()
+    before = _bytes_read_by_this_process()
+    assert run_cli("rotate", src, tmp_path / "out.npy", *ROT_ARGS) == 1
+    after = _bytes_read_by_this_process()
+    one_error_line(
+        capfd.readouterr().err,
+        rf"^quatbatch: error: .*in\.npy: not a valid \.npy file: a header of {length} bytes, more than the 10000 "
+        r"quatbatch reads$",
+    )
+    if before is not None:
+        assert after - before < 100_000, after - before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["in.npy"]
+
+
 # -------------------------------------------------------------------------------------------
 # Output: atomic, in place, permissions
 # -------------------------------------------------------------------------------------------
@@ -454,6 +698,123 @@ def test_output_through_a_symlink_writes_its_target(tmp_path, rng):
     np.testing.assert_allclose(np.load(tmp_path / "target.npy"), ROT.apply(points), rtol=0, atol=1e-13)
 
 
+def test_output_through_a_symlink_is_written_beside_its_target_and_keeps_the_link(tmp_path, rng, monkeypatch):
+    """A relative link in another directory: the temporary file goes beside the target (the rename
+    that replaces it must stay in one file system), the link stays a link, the target's mode stays."""
+    (tmp_path / "data").mkdir()
+    (tmp_path / "links").mkdir()
+    points = rng.normal(size=(6, 3))
+    np.save(tmp_path / "in.npy", points)
+    target, link = tmp_path / "data" / "target.npy", tmp_path / "links" / "out.npy"
+    np.save(target, np.zeros((1, 3)))
+    target.chmod(0o640)
+    link.symlink_to(Path("..") / "data" / "target.npy")
+    listings = []
+    made = cli._transform
+
+    def transform_that_looks(*args):
+        transform = made(*args)
+
+        def rotate(v):
+            listings.append({d: sorted(p.name for p in (tmp_path / d).iterdir()) for d in ("data", "links")})
+            return transform(v)
+
+        return rotate
+
+    monkeypatch.setattr(cli, "_transform", transform_that_looks)
+    assert run_cli("rotate", tmp_path / "in.npy", link, *ROT_ARGS, "-q") == 0
+    (during,) = listings
+    assert during["links"] == ["out.npy"]
+    assert (
+        [n for n in during["data"] if n != "target.npy"]
+        == [n for n in during["data"] if n.startswith(".target.npy.") and n.endswith(".quatbatch-tmp")]
+        != []
+    )
+    assert link.is_symlink() and os.readlink(link) == os.path.join("..", "data", "target.npy")
+    np.testing.assert_allclose(np.load(target), ROT.apply(points), rtol=0, atol=1e-13)
+    assert target.stat().st_mode & 0o777 == 0o640
+    assert sorted(p.name for p in (tmp_path / "data").iterdir()) == ["target.npy"]
+
+
+#: the kinds of file that are not regular files, as the messages name them
+SPECIAL_KINDS = [("fifo", "FIFO \\(named pipe\\)"), ("socket", "socket"), ("chardev", "character device")]
+
+
+def make_special_file(path: Path, kind: str) -> Path:
+    if kind == "fifo":
+        os.mkfifo(path)
+    elif kind == "socket":
+        with socket.socket(socket.AF_UNIX) as s:
+            s.bind(str(path))  # the node stays after the socket is closed
+    elif kind == "chardev":
+        try:
+            os.mknod(path, stat.S_IFCHR | 0o666, os.makedev(1, 3))  # the device /dev/null is
+        except PermissionError:
+            pytest.skip("creating a device node needs root")
+    elif kind == "directory":
+        path.mkdir()
+    return path
+
+
+@pytest.mark.parametrize("via_link", [False, True], ids=["itself", "through-a-symlink"])
+@pytest.mark.parametrize(("kind", "name"), SPECIAL_KINDS, ids=[k for k, _ in SPECIAL_KINDS])
+def test_input_that_is_not_a_regular_file_is_refused_unopened(tmp_path, capfd, kind, name, via_link):
+    """A FIFO with no writer used to block open() forever: IN's kind is checked before it is
+    opened (and the open itself cannot block), so the command answers at once."""
+    special = make_special_file(tmp_path / ("special.ply" if via_link else "in.ply"), kind)
+    src = tmp_path / "in.ply"
+    if via_link:
+        src.symlink_to(special)
+    done, had_to_unblock = threading.Event(), []
+
+    def unblock():  # should the command block opening the FIFO, give it a writer so that the test ends
+        if not done.wait(10) and kind == "fifo":
+            had_to_unblock.append(True)
+            with contextlib.suppress(OSError):
+                os.close(os.open(special, os.O_WRONLY | os.O_NONBLOCK))
+
+    watchdog = threading.Thread(target=unblock, daemon=True)
+    watchdog.start()
+    capfd.readouterr()
+    try:
+        status = run_cli("rotate", src, tmp_path / "out.ply", *ROT_ARGS)
+    finally:
+        done.set()
+        watchdog.join()
+    assert not had_to_unblock, "the command blocked in open() on the FIFO"
+    assert status == 1
+    what = rf"it links to .*special\.ply, a {name}" if via_link else f"Is a {name}"
+    one_error_line(capfd.readouterr().err, rf"^quatbatch: error: cannot read .*in\.ply: {what}, not a regular file$")
+    assert not (tmp_path / "out.ply").exists()
+
+
+@pytest.mark.parametrize("via_link", [False, True], ids=["itself", "through-a-symlink"])
+@pytest.mark.parametrize(
+    ("kind", "name"), SPECIAL_KINDS + [("directory", "directory")], ids=[k for k, _ in SPECIAL_KINDS] + ["directory"]
+)
+def test_output_that_is_not_a_regular_file_is_refused_before_writing(tmp_path, rng, capfd, kind, name, via_link):
+    """OUT -> a device node was replaced by a regular file (as root, OUT -> /dev/null would replace
+    /dev/null): OUT, links followed, must be a regular file or absent, checked before any output."""
+    src = write_ply(tmp_path / "in.ply", make_vertices(rng, 5))
+    special = make_special_file(tmp_path / ("special.ply" if via_link else "out.ply"), kind)
+    out = tmp_path / "out.ply"
+    if via_link:
+        out.symlink_to(special)
+    before = os.lstat(special)
+    listing = sorted(p.name for p in tmp_path.iterdir())
+    capfd.readouterr()
+    assert run_cli("rotate", src, out, *ROT_ARGS) == 1
+    if via_link:
+        what = rf"it links to .*special\.ply, a {name}, not a regular file"
+    else:
+        what = "Is a directory" if kind == "directory" else f"Is a {name}, not a regular file"
+    one_error_line(capfd.readouterr().err, rf"^quatbatch: error: cannot write .*out\.ply: {what}$")
+    after = os.lstat(special)
+    assert (after.st_ino, after.st_mode, after.st_rdev) == (before.st_ino, before.st_mode, before.st_rdev)
+    assert out.is_symlink() == via_link
+    assert sorted(p.name for p in tmp_path.iterdir()) == listing  # no temporary either
+
+
 def test_failure_mid_file_leaves_out_and_in_unchanged(tmp_path, rng, capfd):
     """An ASCII file that ends early fails after chunks were written: OUT keeps its old bytes."""
     src = write_ply(tmp_path / "in.ply", make_vertices(rng, 30), fmt="ascii")
@@ -476,67 +837,182 @@ def test_failure_mid_file_leaves_out_and_in_unchanged(tmp_path, rng, capfd):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["in.ply", "out.ply"]
 
 
-def test_sigterm_mid_way_leaves_out_absent_and_in_intact(tmp_path, rng):
-    """A real process, stopped by a signal while it pauses after its first chunk (a test-only hook)."""
+def signal_after_first_chunk(monkeypatch, signum) -> list[int]:
+    """Make the command deliver ``signum`` to this process when it starts its second chunk, that
+    is once the first chunk is in the temporary file. The list returned gets ``signum`` then."""
+    made = cli._transform
+    fired: list[int] = []
+
+    def transform_that_signals(*args):
+        transform = made(*args)
+        calls = 0
+
+        def rotate(v):
+            nonlocal calls
+            calls += 1
+            if calls == 2:
+                if signal.getsignal(signum) in (signal.SIG_DFL, None):  # it would end pytest itself
+                    pytest.fail(f"signal {signum} is left to its default action")
+                fired.append(signum)
+                signal.raise_signal(signum)  # a real signal: its handler runs before the next bytecode
+            return transform(v)
+
+        return rotate
+
+    monkeypatch.setattr(cli, "_transform", transform_that_signals)
+    return fired
+
+
+#: a real ``quatbatch rotate`` process that stops after its first chunk (once the temporary file
+#: holds it), says so on stdout and waits for its stdin, so the test can signal it there.
+PAUSING_DRIVER = """
+import sys
+import threading
+from quatbatch import cli
+from quatbatch.io import ply
+made = cli._transform
+def pausing(*args):
+    transform, calls = made(*args), []
+    def rotate(v):
+        calls.append(1)
+        if len(calls) == 2:
+            print("first chunk written", flush=True)
+            sys.stdin.read()
+        return transform(v)
+    return rotate
+cli._transform = pausing
+sys.exit(cli.main(sys.argv[1:]))
+"""
+
+
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGQUIT, signal.SIGUSR1], ids=lambda s: s.name)
+def test_signal_mid_way_leaves_out_absent_and_in_intact(tmp_path, rng, signum):
+    """A real process, stopped by a signal from outside while it waits after its first chunk:
+    SIGTERM, and two whose default action would end it without cleanup (SIGQUIT dumps core)."""
     src = write_ply(tmp_path / "in.ply", make_vertices(rng, 1000), faces=make_faces(rng, 10, 1000))
     before = sha(src)
-    marker = tmp_path / "first-chunk-written"
     out = tmp_path / "out.ply"
-    env = dict(os.environ, **{cli._TEST_PAUSE_ENV: str(marker)})
     proc = subprocess.Popen(
-        [sys.executable, "-m", "quatbatch.cli", "rotate", src, out, *ROT_ARGS, "--chunk-size", "100"],
+        [sys.executable, "-c", PAUSING_DRIVER, "rotate", src, out, *ROT_ARGS, "--chunk-size", "100"],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
-        env=env,
     )
     try:
-        deadline = time.monotonic() + 90
-        while not marker.exists():
-            assert proc.poll() is None, proc.stderr.read()
-            assert time.monotonic() < deadline, "the first chunk never arrived"
-            time.sleep(0.05)
+        assert proc.stdout.readline() == "first chunk written\n", proc.stderr.read()
         # the temporary file exists now, with the first chunk in it
         assert any(p.name.endswith(".quatbatch-tmp") for p in tmp_path.iterdir())
-        proc.send_signal(signal.SIGTERM)
+        proc.send_signal(signum)
         _, stderr = proc.communicate(timeout=30)
     finally:
         proc.kill()
         proc.wait()
-    assert proc.returncode == 128 + signal.SIGTERM
-    one_error_line(stderr, r"^quatbatch: stopped by SIGTERM; nothing was written$")
+    assert proc.returncode == 128 + signum
+    one_error_line(stderr, rf"^quatbatch: stopped by {signum.name}; nothing was written$")
     assert not out.exists()
     assert sha(src) == before
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["first-chunk-written", "in.ply"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["in.ply"]
 
 
 def test_ctrl_c_mid_way_leaves_the_old_out(tmp_path, rng, capfd, monkeypatch):
-    """SIGINT (Ctrl-C) in this process, while the command pauses after its first chunk."""
+    """SIGINT (Ctrl-C) in this process, after the first chunk is in the temporary file."""
     src = write_ply(tmp_path / "in.ply", make_vertices(rng, 1000))
     before = sha(src)
     out = tmp_path / "out.ply"
     out.write_bytes(b"previous contents")
-    marker = tmp_path / "first-chunk-written"
-    monkeypatch.setenv(cli._TEST_PAUSE_ENV, str(marker))
-
-    def interrupt_after_first_chunk():
-        deadline = time.monotonic() + 60
-        while not marker.exists() and time.monotonic() < deadline:
-            time.sleep(0.01)
-        if marker.exists():
-            os.kill(os.getpid(), signal.SIGINT)
-
-    thread = threading.Thread(target=interrupt_after_first_chunk, daemon=True)
-    thread.start()
+    fired = signal_after_first_chunk(monkeypatch, signal.SIGINT)
     capfd.readouterr()
     status = run_cli("rotate", src, out, *ROT_ARGS, "--chunk-size", 100, "-q")
-    thread.join()
-    assert marker.exists()
+    assert fired  # the signal came mid-way
     assert status == 128 + signal.SIGINT
     one_error_line(capfd.readouterr().err, r"^quatbatch: stopped by SIGINT; nothing was written$")
     assert out.read_bytes() == b"previous contents"
     assert sha(src) == before
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["first-chunk-written", "in.ply", "out.ply"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["in.ply", "out.ply"]
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # restored
+
+
+def _rt(offset: int) -> signal.Signals | int:
+    return signal.SIGRTMIN + offset if hasattr(signal, "SIGRTMIN") else signal.SIGUSR2
+
+
+CAUGHT = [
+    ("SIGTERM", signal.SIGTERM),
+    ("SIGHUP", signal.SIGHUP),
+    ("SIGQUIT", signal.SIGQUIT),
+    ("SIGUSR1", signal.SIGUSR1),
+    ("SIGUSR2", signal.SIGUSR2),
+    ("SIGALRM", signal.SIGALRM),
+    ("SIGVTALRM", signal.SIGVTALRM),
+    ("SIGXCPU", signal.SIGXCPU),
+    ("SIGRTMIN+3", _rt(3)),
+]
+
+
+@pytest.mark.parametrize(("name", "signum"), CAUGHT, ids=[n for n, _ in CAUGHT])
+def test_every_catchable_ending_signal_removes_the_temporary(tmp_path, rng, capfd, monkeypatch, name, signum):
+    """One policy for every signal that would end the process and can be caught (the README
+    promises that only uncatchable kills leave the temporary file): each stops the run with one
+    line and 128 + N, OUT keeps its old contents, the handlers are given back afterwards."""
+    src = write_ply(tmp_path / "in.ply", make_vertices(rng, 500))
+    out = tmp_path / "out.ply"
+    out.write_bytes(b"previous contents")
+    fired = signal_after_first_chunk(monkeypatch, signum)
+    capfd.readouterr()
+    status = run_cli("rotate", src, out, *ROT_ARGS, "--chunk-size", 100, "-q")
+    assert fired
+    assert status == 128 + signum
+    one_error_line(capfd.readouterr().err, rf"^quatbatch: stopped by {re.escape(name)}; nothing was written$")
+    assert out.read_bytes() == b"previous contents"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["in.ply", "out.ply"]
+    assert signal.getsignal(signum) is signal.SIG_DFL  # given back
+
+
+def test_the_signal_policy_is_derived_from_the_platforms_signals():
+    """Every catchable signal left at a default action that ends the process, and none other."""
+    policy = set(cli._ending_signals())
+    for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT, signal.SIGUSR1, signal.SIGALRM):
+        assert s in policy, s
+    if hasattr(signal, "SIGRTMIN"):
+        assert set(range(signal.SIGRTMIN, signal.SIGRTMAX + 1)) <= policy
+    never = ["SIGKILL", "SIGSTOP", "SIGCHLD", "SIGCONT", "SIGWINCH", "SIGURG", "SIGTSTP", "SIGTTIN", "SIGTTOU"]
+    never += ["SIGSEGV", "SIGBUS", "SIGFPE", "SIGILL", "SIGABRT"]  # faults: the default (and faulthandler) keep them
+    assert not policy & {getattr(signal, n) for n in never if hasattr(signal, n)}
+    assert signal.SIGPIPE not in policy  # Python ignores it: writes to a closed pipe raise instead
+
+
+@pytest.mark.parametrize(
+    "signum", [signal.SIGPIPE, signal.SIGHUP], ids=["SIGPIPE-as-Python-sets-it", "SIGHUP-under-nohup"]
+)
+def test_an_ignored_signal_stays_ignored(tmp_path, rng, monkeypatch, signum):
+    """Python ignores SIGPIPE; nohup ignores SIGHUP for the command: such a signal mid-way leaves
+    the run going to its complete output, as without quatbatch's handlers."""
+    previous = signal.signal(signum, signal.SIG_IGN)
+    try:
+        src = write_ply(tmp_path / "in.ply", make_vertices(rng, 500))
+        made = cli._transform
+        sent = []
+
+        def transform_that_signals(*args):
+            transform = made(*args)
+
+            def rotate(v):
+                if not sent:
+                    sent.append(signal.getsignal(signum))
+                    signal.raise_signal(signum)
+                return transform(v)
+
+            return rotate
+
+        monkeypatch.setattr(cli, "_transform", transform_that_signals)
+        assert run_cli("rotate", src, tmp_path / "out.ply", *ROT_ARGS, "--chunk-size", 100, "-q") == 0
+        assert sent == [signal.SIG_IGN]
+        assert signal.getsignal(signum) is signal.SIG_IGN
+    finally:
+        signal.signal(signum, previous)
+    assert plyfile.PlyData.read(str(tmp_path / "out.ply"))["vertex"].count == 500
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["in.ply", "out.ply"]
 
 
 def test_quiet_prints_nothing_and_the_summary_otherwise(tmp_path, rng, capfd):
@@ -559,6 +1035,12 @@ def test_quiet_prints_nothing_and_the_summary_otherwise(tmp_path, rng, capfd):
 
 def _ply_text(*lines) -> bytes:
     return ("\n".join(lines) + "\n").encode()
+
+
+def _npy_bytes(header: str, data: bytes = b"") -> bytes:
+    """A version 1.0 .npy file with this header dictionary, whatever it says."""
+    text = header.encode() + b" " * (-(10 + len(header) + 1) % 64) + b"\n"
+    return b"\x93NUMPY\x01\x00" + len(text).to_bytes(2, "little") + text + data
 
 
 BAD_FILES = {
@@ -621,6 +1103,42 @@ BAD_FILES = {
     + bytes(13 + 12),
     "points.xyz": b"1 2 3\n",
     "not_npy.npy": b"1 2 3\n",
+    "negative_count.ply": _ply_text(
+        "ply", "format ascii 1.0", "element vertex -5", *(f"property float {c}" for c in "xyz"), "end_header"
+    ),
+    "negative_faces.ply": _ply_text(
+        "ply",
+        "format binary_little_endian 1.0",
+        "element vertex 1",
+        *(f"property float {c}" for c in "xyz"),
+        "element face -1",
+        "property list uchar int vertex_indices",
+        "end_header",
+    )
+    + bytes(12),
+    "repeated_property.ply": _ply_text(
+        "ply",
+        "format ascii 1.0",
+        "element vertex 1",
+        "property float x",
+        "property float x",
+        "property float y",
+        "property float z",
+        "end_header",
+        "1 2 3 4",
+    ),
+    "repeated_element.ply": _ply_text(
+        "ply",
+        "format ascii 1.0",
+        "element vertex 1",
+        *(f"property float {c}" for c in "xyz"),
+        "element vertex 1",
+        *(f"property float {c}" for c in "xyz"),
+        "end_header",
+        "1 2 3",
+        "4 5 6",
+    ),
+    "negative_shape.npy": _npy_bytes("{'descr': '<f8', 'fortran_order': False, 'shape': (-5, 3), }"),
 }
 BAD_ARRAYS = {
     "four_columns.npy": np.zeros((10, 4)),
@@ -722,6 +1240,36 @@ ERRORS = [
         r"points\.xyz: unsupported file type '\.xyz'; expected one of \.ply, \.npy$",
     ),
     ("not_npy", ["{d}/not_npy.npy", "{out}.npy", *ROT_ARGS], 1, r"not_npy\.npy: not a valid \.npy file: "),
+    (
+        "negative_count",
+        ["{d}/negative_count.ply", "{out}.ply", *ROT_ARGS],
+        1,
+        r"negative_count\.ply: malformed PLY header: line 3: element 'vertex' has a negative count \(-5\)$",
+    ),
+    (
+        "negative_faces",
+        ["{d}/negative_faces.ply", "{out}.ply", *ROT_ARGS],
+        1,
+        r"negative_faces\.ply: malformed PLY header: line 7: element 'face' has a negative count \(-1\)$",
+    ),
+    (
+        "repeated_property",
+        ["{d}/repeated_property.ply", "{out}.ply", *ROT_ARGS],
+        1,
+        r"repeated_property\.ply: malformed PLY header: line 5: element 'vertex' has two properties named 'x'$",
+    ),
+    (
+        "repeated_element",
+        ["{d}/repeated_element.ply", "{out}.ply", *ROT_ARGS],
+        1,
+        r"repeated_element\.ply: malformed PLY header: line 7: a second element named 'vertex'$",
+    ),
+    (
+        "npy_negative_shape",
+        ["{d}/negative_shape.npy", "{out}.npy", *ROT_ARGS],
+        1,
+        r"negative_shape\.npy: not a valid \.npy file: its shape \(-5, 3\) has a negative dimension$",
+    ),
     (
         "npy_shape",
         ["{d}/four_columns.npy", "{out}.npy", *ROT_ARGS],
@@ -933,6 +1481,99 @@ def test_top_level_usage_errors(capfd):
 # -------------------------------------------------------------------------------------------
 # Real processes: the module, the console script, peak memory
 # -------------------------------------------------------------------------------------------
+
+
+#: ``quatbatch rotate ...`` as the console script runs it, with the import of torch (which
+#: ``import quatbatch`` starts) announced on stdout and slowed, so the test can press Ctrl-C then.
+SLOW_START_DRIVER = """
+import sys, time
+class SlowTorch:
+    def find_spec(self, name, path=None, target=None):
+        if name == "torch":
+            print("importing torch", flush=True)
+            time.sleep(60)
+        return None
+sys.meta_path.insert(0, SlowTorch())
+from importlib.metadata import entry_points
+(script,) = [e for e in entry_points(group="console_scripts") if e.name == "quatbatch"]
+sys.exit(script.load()())
+"""
+
+
+def test_ctrl_c_while_starting_exits_quietly_with_status_130(tmp_path, rng):
+    """Ctrl-C in the first second, while torch and Warp import, printed a 20-40 line traceback
+    (the console script imported them before any of quatbatch's code could catch it)."""
+    src = write_ply(tmp_path / "in.ply", make_vertices(rng, 5))
+    proc = subprocess.Popen(
+        [sys.executable, "-c", SLOW_START_DRIVER, "rotate", src, tmp_path / "out.ply", *ROT_ARGS],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert proc.stdout.readline() == "importing torch\n", proc.stderr.read()
+        proc.send_signal(signal.SIGINT)
+        _, stderr = proc.communicate(timeout=30)
+    finally:
+        proc.kill()
+        proc.wait()
+    one_error_line(stderr, r"^quatbatch: stopped by SIGINT while starting; nothing was written$")
+    assert proc.returncode == 130
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["in.ply"]
+
+
+def test_ctrl_c_while_starting_in_process(monkeypatch, capfd):
+    """The same in this process: the launcher's import step interrupted."""
+    import _quatbatch_cli
+
+    def interrupted():
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(_quatbatch_cli, "_import_command", interrupted)
+    capfd.readouterr()
+    try:
+        status = _quatbatch_cli.main(["rotate", "in.ply", "out.ply", *ROT_ARGS])
+    except KeyboardInterrupt:  # uncaught, it would stop the whole test session
+        pytest.fail("the KeyboardInterrupt went through the launcher")
+    assert status == 130
+    one_error_line(capfd.readouterr().err, r"^quatbatch: stopped by SIGINT while starting; nothing was written$")
+
+
+def test_ctrl_c_while_starting_that_a_library_swallows(monkeypatch, capfd):
+    """torch's C code imports numpy and clears whatever error that raises: a Ctrl-C at that
+    moment was lost and the command ran on (exit 0). The launcher remembers it and stops."""
+    import _quatbatch_cli
+
+    def import_that_swallows():
+        try:
+            signal.raise_signal(signal.SIGINT)
+            time.sleep(0)  # the handler runs here at the latest
+        except KeyboardInterrupt:
+            pass
+        return cli
+
+    monkeypatch.setattr(_quatbatch_cli, "_import_command", import_that_swallows)
+    capfd.readouterr()
+    assert _quatbatch_cli.main(["rotate", "in.ply", "out.ply", *ROT_ARGS]) == 130
+    one_error_line(capfd.readouterr().err, r"^quatbatch: stopped by SIGINT while starting; nothing was written$")
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+def test_ctrl_c_before_the_command_installs_its_handlers(monkeypatch, capfd):
+    """A KeyboardInterrupt that reaches cli.main before its signal policy is in place (or in a
+    thread, where there is none) is one line and 130 too, never a traceback."""
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cli, "build_parser", interrupted)
+    capfd.readouterr()
+    try:
+        status = run_cli("rotate", "in.ply", "out.ply", *ROT_ARGS)
+    except KeyboardInterrupt:  # uncaught, it would stop the whole test session
+        pytest.fail("the KeyboardInterrupt went through cli.main")
+    assert status == 130
+    one_error_line(capfd.readouterr().err, r"^quatbatch: stopped by SIGINT; nothing was written$")
 
 
 def test_console_script_on_a_binary_ply(tmp_path, rng):
