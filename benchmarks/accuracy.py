@@ -26,6 +26,7 @@ import warp as wp
 
 import quatbatch as qb
 from quatbatch._runtime import warp_device
+from quatbatch._torch import device_name
 
 from . import warp_kernels
 from .cases import Case
@@ -139,7 +140,7 @@ def drift(steps: int, chains: int, dtypes: list[torch.dtype], device: torch.devi
     """The drift experiment: rows for quaternion/matrix x renormalised or not x dtype."""
     marks = checkpoints(steps)
     between = np.diff([0, *marks]).astype(np.int32)
-    wdev = warp_device(torch.device(device))  # resolves a bare "cuda" to the current device
+    wdev = warp_device(device_name(torch.device(device)))  # resolves a bare "cuda" to the current device
     # on a card, launch on torch's stream: the step tensors were just copied there by torch
     stream = wp.stream_from_torch(torch.cuda.current_stream(device)) if device.type == "cuda" else None
     rows = []

@@ -474,8 +474,8 @@ def _codegen(variant: str):
     def build(x: Inputs):
         import warp as wp
 
+        from quatbatch._rotation import library_kernel
         from quatbatch._runtime import ensure_init
-        from quatbatch.kernels.rotate_kernels import rotation_kernel
 
         from . import warp_kernels as wk
 
@@ -498,7 +498,7 @@ def _codegen(variant: str):
         elif variant == "start-offset":
             kernel, dim, args = wk.rodrigues_start_offset, x.n, [flat(x.q), flat(x.points), flat(out), 0]
         else:  # the library's kernel, as qb.rotate launches it on each CPU thread's slice
-            kernel, dim = rotation_kernel("rodrigues", "paired", False, scalar), x.n
+            kernel, dim = library_kernel(scalar), x.n
             args = [flat(x.q), flat(x.points), flat(out), 0, wp.vec4i(1, 1, 1, 1), wp.vec4i(), wp.vec4i()]
         cmd = wp.launch(kernel, dim=dim, inputs=args, device="cpu", record_tape=False, record_cmd=True)
         return cmd.launch

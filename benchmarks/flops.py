@@ -43,7 +43,7 @@ from . import warp_kernels
 
 _COMMUTATIVE = {"mul", "add"}
 #: graph ops tallied under another name: subtraction is an add; sine and cosine are trig
-_TALLY = {"sub": "add", "sin": "trig", "cos": "trig"}
+_TALLY = {"sub": "add", "sin": "trig", "cos": "trig", "abs": "neg", "max": "cmp"}
 
 
 class _Graph:
@@ -274,7 +274,20 @@ def _normalize(v):  # Warp's builtin: v / length(v), with a guard against a zero
     return v / length
 
 
+def _abs(x):
+    return Vec(_unary("abs", c) for c in x.c) if isinstance(x, Vec) else _unary("abs", x)
+
+
+def _max(x):  # Warp's max over a vector's components: one comparison per step
+    m = x.c[0]
+    for c in x.c[1:]:
+        m = Scalar(node=_graph().apply("max", m.id, c.id))
+    return m
+
+
 _WP = _WarpStandIn(
+    abs=_abs,
+    max=_max,
     vector=_vector,
     matrix=_matrix,
     dot=lambda a, b: _dot(a.c, b.c),
@@ -510,9 +523,10 @@ HAND_COUNTS = {
     # 6 doublings, 9 scalings by s, 13 adds (w^2 + x^2 and w^2 - x^2 each shared once); R v: 9 mul 6 add
     "rotate/matrix": (34, 22, 1),
     "apply_matrix": (9, 6, 0),
-    # n = axis/|axis| (3 mul 2 add, 3 div); c v (3); s (n x v) (6 + 3 mul, 3 add); (1 - c)(n.v) n
-    # (3 + 1 + 3 mul, 1 + 2 add); two vector sums (6 add)
-    "rotate_axis_angle": (22, 14, 3),
+    # n = axis/||axis|| with the length scaled by its largest component m (1/m: 1 div; 3 mul; the
+    # dot: 3 mul 2 add; m * sqrt: 1 mul; then 3 div); c v (3); s (n x v) (6 + 3 mul, 3 add);
+    # (1 - c)(n.v) n (3 + 1 + 3 mul, 1 + 2 add); two vector sums (6 add)
+    "rotate_axis_angle": (26, 14, 4),
     # shared quaternion, the operations that depend on the point: rodrigues keeps 19 mul 11 add 3 div;
     # the matrix form keeps R v only
     "rotate/rodrigues@shared": (19, 11, 3),

@@ -332,13 +332,13 @@ def _codegen_counts(selected) -> list[dict]:
     by now, having run)."""
     import warp as wp
 
-    from quatbatch.kernels.rotate_kernels import rotation_kernel
+    from quatbatch._rotation import library_kernel
 
     from . import warp_kernels as wk
 
     kernels = {
         # the float32 build: the codegen cases count instructions of the first dtype's kernels
-        "codegen/library": rotation_kernel("rodrigues", "paired", False, wp.float32),
+        "codegen/library": library_kernel(wp.float32),
         "codegen/start-offset": wk.rodrigues_start_offset,
         "codegen/blocked-8": wk.rodrigues_blocked,
         "codegen/vec-typed": wk.rodrigues_vec_typed,

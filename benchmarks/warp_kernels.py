@@ -104,7 +104,7 @@ VEC3, VEC4, QUAT, MAT33 = _VEC3, _VEC4, _QUAT, _MAT33
 
 # ------------------------------------------------------------------------------------------
 # Code-generation variants of one rotation (the library's rotate_rodrigues), for the CPU report:
-# the library's own kernel is quatbatch.kernels.rotate_kernels.rotation_kernel("rodrigues", ...).
+# the library's own kernel is quatbatch._rotation.library_kernel (the engine's kernel of rotate).
 # ------------------------------------------------------------------------------------------
 
 from quatbatch.kernels.rotation import rotate_rodrigues  # noqa: E402

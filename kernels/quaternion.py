@@ -98,7 +98,7 @@ def length(v: Any):
     m = wp.max(wp.abs(v))
     zero = type(m)(0.0)
     if m > zero:
-        s = v / m
+        s = v * (type(m)(1.0) / m)
         return m * wp.sqrt(wp.dot(s, s))
     return zero
 

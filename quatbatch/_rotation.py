@@ -55,6 +55,14 @@ ROTATE_AXIS_ANGLE = declare(
 )
 
 
+def library_kernel(scalar):
+    """The compiled kernel ``rotate`` launches for per-point quaternions and points (the default
+    method, both contiguous), for the benchmark's code-generation comparison."""
+    from quatbatch.kernels.engine import CONTIGUOUS, elementwise_kernel
+
+    return elementwise_kernel(ROTATE[DEFAULT_METHOD, False, False].spec((CONTIGUOUS, CONTIGUOUS), scalar))
+
+
 def _method(method) -> str:
     if not isinstance(method, str) or method not in METHODS:
         raise ValueError(f"Expected `method` to be one of {', '.join(map(repr, METHODS))}, got {method!r}.")

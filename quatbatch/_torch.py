@@ -119,7 +119,8 @@ def _well_formed(op: Op, args: Sequence) -> bool:
 _device_names: dict[torch.device, str] = {}
 
 
-def _device_name(device: torch.device) -> str:
+def device_name(device: torch.device) -> str:
+    """Warp's name of a torch device (a bare ``cuda`` is the current one)."""
     name = _device_names.get(device)
     if name is None:
         if device.type == "cuda":
@@ -201,7 +202,7 @@ def _new_entry(op: Op, args, stores, adjoint, threads) -> _runtime.Prepared | _p
     scalar = _SCALARS[a0.dtype]
     spec = op.adjoint_spec(scalar) if adjoint else op.spec(plan.modes, scalar, stores)
     kernel = elementwise_kernel(spec) if plan.n else None
-    device = _runtime.warp_device(_device_name(a0.device))
+    device = _runtime.warp_device(device_name(a0.device))
     n_adj = len(op.inputs) + len(op.outputs) if adjoint else 0
     return _runtime.Prepared(plan, kernel, device, scalar, a0.element_size(), n_adj)
 
