@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import functools
 import inspect
+import operator
 from collections.abc import Callable
 from typing import Any
 
@@ -59,3 +60,21 @@ def flag(name: str, value) -> bool:
     if not isinstance(value, bool):
         raise TypeError(f"Expected `{name}` to be a bool, got {type(value).__name__}.")
     return value
+
+
+def batch_shape(shape) -> tuple[int, ...]:
+    """``shape`` (an int or a sequence of ints, numpy integers included) as a tuple of
+    non-negative ints, or a typed error quoting it."""
+    items = tuple(shape) if isinstance(shape, (tuple, list)) else (shape,)  # torch.Size is a tuple
+    out = []
+    for s in items:
+        if isinstance(s, bool):
+            raise TypeError(f"Expected `shape` to be an int or a tuple of ints, got {shape!r}.")
+        try:
+            s = operator.index(s)
+        except TypeError:
+            raise TypeError(f"Expected `shape` to be an int or a tuple of ints, got {shape!r}.") from None
+        if s < 0:
+            raise ValueError(f"Expected `shape` to be non-negative ints, got {shape!r}.")
+        out.append(s)
+    return tuple(out)

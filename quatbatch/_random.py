@@ -2,27 +2,9 @@
 
 from __future__ import annotations
 
-import operator
-
 import torch
 
-
-def batch_shape(shape) -> tuple[int, ...]:
-    """``shape`` (an int or a sequence of ints, numpy integers included) as a tuple of
-    non-negative ints, or a typed error quoting it."""
-    items = (shape,) if not isinstance(shape, (tuple, list, torch.Size)) else tuple(shape)
-    out = []
-    for s in items:
-        if isinstance(s, bool):
-            raise TypeError(f"Expected `shape` to be an int or a tuple of ints, got {shape!r}.")
-        try:
-            s = operator.index(s)
-        except TypeError:
-            raise TypeError(f"Expected `shape` to be an int or a tuple of ints, got {shape!r}.") from None
-        if s < 0:
-            raise ValueError(f"Expected `shape` to be non-negative ints, got {shape!r}.")
-        out.append(s)
-    return tuple(out)
+from ._public import batch_shape
 
 
 def random(

@@ -1,0 +1,97 @@
+"""quatbatch on numpy arrays: the same functions, conventions, broadcasting, ``out=``, errors and
+NaN rows as the torch API, on the CPU, without importing torch.
+
+It drives the same Warp kernels, zero-copy on the arrays' memory, so its results equal the torch
+API's on the CPU bit for bit. It is not differentiable (numpy has no autograd): use the torch API
+for gradients. float16 storage works where the torch API takes it (the point transforms); numpy
+has no bfloat16.
+
+    >>> import numpy as np
+    >>> import quatbatch.numpy as qbn
+    >>> qbn.rotate(np.array([0.0, 0, 0, 1]), np.array([1.0, 2, 3]))  # a half turn about z
+    array([-1., -2.,  3.])
+
+Convention: quaternions ``(..., 4)`` scalar first ``(w, x, y, z)``; points ``(..., 3)``; rotation
+is active on column vectors.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import _algebra, _conversion, _numpy, _public, _rotation
+from ._public import batch_shape
+from ._rotation import DEFAULT_METHOD
+from ._runtime import get_num_threads, set_num_threads
+
+_concepts = (_algebra, _rotation, _conversion)  # each registers its templates on import
+_bound = _public.bind(_numpy.FRONT, "quatbatch.numpy", {"array": "array", "new": "np.array"})
+
+multiply = _bound["multiply"]
+conjugate = _bound["conjugate"]
+norm_squared = _bound["norm_squared"]
+norm = _bound["norm"]
+inverse = _bound["inverse"]
+normalize = _bound["normalize"]
+rotate = _bound["rotate"]
+rotate_frame = _bound["rotate_frame"]
+apply_matrix = _bound["apply_matrix"]
+rotate_axis_angle = _bound["rotate_axis_angle"]
+from_axis_angle = _bound["from_axis_angle"]
+to_axis_angle = _bound["to_axis_angle"]
+to_matrix = _bound["to_matrix"]
+from_matrix = _bound["from_matrix"]
+from_euler_zxz = _bound["from_euler_zxz"]
+to_euler_zxz = _bound["to_euler_zxz"]
+wxyz_to_xyzw = _bound["wxyz_to_xyzw"]
+xyzw_to_wxyz = _bound["xyzw_to_wxyz"]
+
+
+def random(shape=(), *, dtype=np.float64, rng: np.random.Generator | None = None) -> np.ndarray:
+    """Uniformly distributed random unit quaternions (Shoemake's method), as :func:`quatbatch.random`.
+
+    Args:
+        shape: batch shape (an int or a tuple of ints); the result is ``shape + (4,)``.
+        dtype: ``np.float32`` or ``np.float64``.
+        rng: a ``numpy.random.Generator`` for reproducible draws (default: a fresh one).
+
+    Returns:
+        ``(*shape, 4)`` array, scalar first ``(w, x, y, z)``.
+
+    Raises:
+        TypeError: a shape that is not ints (``True`` included), or another dtype.
+        ValueError: a negative size.
+    """
+    shape = batch_shape(shape)
+    if np.dtype(dtype) not in (np.float32, np.float64):
+        raise TypeError(f"Expected `dtype` to be float32 or float64, got {np.dtype(dtype)}.")
+    u = (rng or np.random.default_rng()).random(shape + (3,))
+    a, b = np.sqrt(1 - u[..., 0]), np.sqrt(u[..., 0])
+    t2, t3 = 2 * np.pi * u[..., 1], 2 * np.pi * u[..., 2]
+    return np.stack([b * np.cos(t3), a * np.sin(t2), a * np.cos(t2), b * np.sin(t3)], axis=-1).astype(dtype)
+
+
+__all__ = [
+    "DEFAULT_METHOD",
+    "apply_matrix",
+    "conjugate",
+    "from_axis_angle",
+    "from_euler_zxz",
+    "from_matrix",
+    "get_num_threads",
+    "inverse",
+    "multiply",
+    "norm",
+    "norm_squared",
+    "normalize",
+    "random",
+    "rotate",
+    "rotate_axis_angle",
+    "rotate_frame",
+    "set_num_threads",
+    "to_axis_angle",
+    "to_euler_zxz",
+    "to_matrix",
+    "wxyz_to_xyzw",
+    "xyzw_to_wxyz",
+]
