@@ -169,3 +169,17 @@ def wxyz_to_xyzw_vjp(q: Any, g: Any):
 @wp.func
 def xyzw_to_wxyz_vjp(q: Any, g: Any):
     return wxyz_to_xyzw(g)
+
+
+@wp.func
+def from_uniform(u: Any):
+    """Shoemake's uniform rotation from three uniform numbers u in [0, 1)^3:
+    (sqrt(u0) cos(2 pi u2), sqrt(1-u0) sin(2 pi u1), sqrt(1-u0) cos(2 pi u1), sqrt(u0) sin(2 pi u2)),
+    uniformly distributed on the unit 3-sphere."""
+    one = type(u[0])(1.0)
+    two_pi = type(u[0])(2.0 * wp.pi)
+    a = wp.sqrt(one - u[0])
+    b = wp.sqrt(u[0])
+    return wp.vector(
+        b * wp.cos(two_pi * u[2]), a * wp.sin(two_pi * u[1]), a * wp.cos(two_pi * u[1]), b * wp.sin(two_pi * u[2])
+    )

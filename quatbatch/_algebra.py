@@ -8,7 +8,7 @@ length and ``||q||^2 = q.q`` (the note writes the squared norm ``|q|``).
 from __future__ import annotations
 
 from quatbatch.kernels import quaternion
-from quatbatch.kernels.types import QUAT, SCALAR
+from quatbatch.kernels.types import QUAT, SCALAR, VEC3
 
 from ._op import Op, declare
 from ._public import public
@@ -33,6 +33,11 @@ INVERSE = declare(Op("inverse", (("q", QUAT),), (QUAT,), quaternion.inverse, qua
 
 
 NORMALIZE = declare(Op("normalize", (("q", QUAT),), (QUAT,), quaternion.normalize, quaternion.normalize_vjp))
+
+
+#: Shoemake's uniform rotations from uniform numbers: each front's ``random`` draws the numbers
+#: with its own library's generator, then runs this op
+UNIFORM_ROTATION = declare(Op("uniform_rotation", (("u", VEC3),), (QUAT,), quaternion.from_uniform))
 
 
 @public

@@ -66,9 +66,21 @@ def _has_ctype() -> bool:
     return all(hasattr(d, f) for f in ("data", "shape", "strides", "ndim"))
 
 
+@wp.kernel(enable_backward=False)
+def _probe(x: wp.array(dtype=float), value: float):
+    x[wp.tid()] = value
+
+
 @_internal("warp", "Launch.params, Launch.hooks, Kernel.adj.args", "calling a CPU kernel's entry point directly")
 def _has_cpu_entry() -> bool:
-    return all(hasattr(wp.Launch, a) for a in ("set_param_at_index_from_ctype", "set_param_at_index", "set_dim"))
+    launch = RecordedLaunch(_probe, wp.get_device("cpu"), wp.float32, 1, [1.0])
+    if launch.cmd is None or launch.cpu_call is None:
+        return False
+    import numpy as np
+
+    x = np.zeros(4, dtype=np.float32)
+    launch([x.ctypes.data], [4], 4, [2.5])
+    return bool((x == 2.5).all())
 
 
 _DESCRIPTOR: Any = None
@@ -101,7 +113,7 @@ class RecordedLaunch:
         self.cmd = None
         self.cpu_call = None
         try:
-            if not (_has_ctype() and _has_cpu_entry()):
+            if not _has_ctype():
                 return
             self._record(values)
         except Exception:  # an internal moved: the public path below serves every call

@@ -12,7 +12,6 @@ an operand is copied first), and byte orders other than the machine's are conver
 
 from __future__ import annotations
 
-import numbers
 from collections.abc import Sequence
 
 import numpy as np
@@ -20,6 +19,7 @@ import warp as wp
 
 from . import _plan, _runtime
 from ._op import Op
+from ._public import Front
 from .kernels.engine import elementwise_kernel
 
 _SCALARS = {np.dtype(np.float32): wp.float32, np.dtype(np.float64): wp.float64, np.dtype(np.float16): wp.float16}
@@ -160,33 +160,17 @@ def run(op: Op, args: Sequence, out=None):
     return outs[0] if len(outs) == 1 else tuple(outs)
 
 
-class NumpyFront:
+class NumpyFront(Front):
     """Arrays are numpy arrays, on the CPU."""
 
+    array_type = np.ndarray
     an_array = "a numpy.ndarray"
 
     run = staticmethod(run)
 
     @staticmethod
-    def is_array(value) -> bool:
-        return isinstance(value, np.ndarray)
-
-    @staticmethod
-    def array(name: str, value):
-        if not isinstance(value, np.ndarray):
-            raise TypeError(f"Expected `{name}` to be a numpy.ndarray, got {type(value).__name__}.")
-        return value
-
-    @staticmethod
-    def number(name: str, value, like: np.ndarray):
-        """An array stays (``run`` validates it); a real number (Python's or numpy's) becomes a
-        0-d array of ``like``'s dtype."""
-        if isinstance(value, np.ndarray):
-            return value
-        if isinstance(value, bool) or not isinstance(value, numbers.Real):
-            raise TypeError(f"Expected `{name}` to be a numpy.ndarray or a real number, got {type(value).__name__}.")
-        dtype = like.dtype if like.dtype.kind == "f" else np.float64
-        return np.asarray(float(value), dtype=dtype)
+    def scalar(value: float, like: np.ndarray) -> np.ndarray:
+        return np.asarray(value, dtype=like.dtype if like.dtype.kind == "f" else np.float64)
 
 
 FRONT = NumpyFront()

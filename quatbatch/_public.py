@@ -16,9 +16,50 @@ from __future__ import annotations
 
 import functools
 import inspect
+import numbers
 import operator
 from collections.abc import Callable
 from typing import Any
+
+
+class Front:
+    """What the templates need of an array library; the torch and numpy fronts subclass it.
+
+    Attributes:
+        array_type: the library's array class.
+        an_array: how errors name it ("a torch.Tensor").
+    """
+
+    array_type: type = object
+    an_array = "an array"
+
+    def run(self, op, args, out=None):
+        """Run a declared op on ``args`` (validated), into ``out`` if given."""
+        raise NotImplementedError
+
+    def scalar(self, value: float, like):
+        """A 0-d array holding ``value``, of ``like``'s floating dtype (float64 if it has none),
+        where ``like`` lives."""
+        raise NotImplementedError
+
+    def is_array(self, value) -> bool:
+        return isinstance(value, self.array_type)
+
+    def array(self, name: str, value):
+        """``value`` if it is an array of this library, else a TypeError naming the argument."""
+        if not isinstance(value, self.array_type):
+            raise TypeError(f"Expected `{name}` to be {self.an_array}, got {type(value).__name__}.")
+        return value
+
+    def number(self, name: str, value, like):
+        """An array stays (``run`` validates it); a real number (Python's or numpy's) becomes a
+        0-d array like ``like``; anything else is a TypeError naming the argument."""
+        if isinstance(value, self.array_type):
+            return value
+        if isinstance(value, bool) or not isinstance(value, numbers.Real):
+            raise TypeError(f"Expected `{name}` to be {self.an_array} or a real number, got {type(value).__name__}.")
+        return self.scalar(float(value), like)
+
 
 TEMPLATES: list[Callable] = []
 

@@ -1,9 +1,11 @@
-"""Uniform random rotations, for tests, benchmarks and users."""
+"""Uniform random rotations on the torch front, for tests, benchmarks and users."""
 
 from __future__ import annotations
 
 import torch
 
+from . import _torch
+from ._algebra import UNIFORM_ROTATION
 from ._public import batch_shape
 
 
@@ -16,8 +18,8 @@ def random(
 ) -> torch.Tensor:
     """Uniformly distributed random unit quaternions (Shoemake's method).
 
-    With ``u1, u2, u3`` uniform on [0, 1): ``(sqrt(u1) cos(2 pi u3), sqrt(1-u1) sin(2 pi u2),
-    sqrt(1-u1) cos(2 pi u2), sqrt(u1) sin(2 pi u3))``, uniform on the unit 3-sphere.
+    With ``u0, u1, u2`` uniform on [0, 1): ``(sqrt(u0) cos(2 pi u2), sqrt(1-u0) sin(2 pi u1),
+    sqrt(1-u0) cos(2 pi u1), sqrt(u0) sin(2 pi u2))``, uniform on the unit 3-sphere.
 
     Args:
         shape: batch shape (an int or a tuple of ints); the result is ``shape + (4,)``.
@@ -36,6 +38,4 @@ def random(
     if dtype not in (torch.float32, torch.float64):
         raise TypeError(f"Expected `dtype` to be float32 or float64, got {dtype}.")
     u = torch.rand(shape + (3,), dtype=dtype, device=device, generator=generator)
-    a, b = torch.sqrt(1 - u[..., 0]), torch.sqrt(u[..., 0])
-    t2, t3 = 2 * torch.pi * u[..., 1], 2 * torch.pi * u[..., 2]
-    return torch.stack([b * torch.cos(t3), a * torch.sin(t2), a * torch.cos(t2), b * torch.sin(t3)], dim=-1)
+    return _torch.direct(UNIFORM_ROTATION, [u])[0]

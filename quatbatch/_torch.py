@@ -33,6 +33,7 @@ import warp as wp
 
 from . import _compat, _plan, _runtime
 from ._op import OPS, Op
+from ._public import Front
 from .kernels.engine import elementwise_kernel
 
 FLOATS = (torch.float32, torch.float64)
@@ -658,39 +659,18 @@ def _copy_out(op: Op, out, result, args):
 # -------------------------------------------------------------------------------------------
 
 
-class TorchFront:
+class TorchFront(Front):
     """Arrays are torch tensors, on any device quatbatch runs on."""
 
+    array_type = torch.Tensor
     an_array = "a torch.Tensor"
 
     run = staticmethod(run)
 
     @staticmethod
-    def is_array(value) -> bool:
-        return isinstance(value, torch.Tensor)
-
-    @staticmethod
-    def array(name: str, value):
-        if not isinstance(value, torch.Tensor):
-            raise TypeError(f"Expected `{name}` to be a torch.Tensor, got {type(value).__name__}.")
-        return value
-
-    @staticmethod
-    def number(name: str, value, like: torch.Tensor):
-        """A tensor stays (``run`` validates it); a real number (Python's or numpy's) becomes a
-        0-d tensor of ``like``'s dtype on its device."""
-        if isinstance(value, torch.Tensor):
-            return value
-        if isinstance(value, bool) or not _is_real(value):
-            raise TypeError(f"Expected `{name}` to be a torch.Tensor or a real number, got {type(value).__name__}.")
+    def scalar(value: float, like: torch.Tensor) -> torch.Tensor:
         dtype = like.dtype if like.dtype.is_floating_point else torch.float64
-        return torch.tensor(float(value), dtype=dtype, device=like.device)
-
-
-def _is_real(value) -> bool:
-    import numbers
-
-    return isinstance(value, numbers.Real)
+        return torch.tensor(value, dtype=dtype, device=like.device)
 
 
 FRONT = TorchFront()

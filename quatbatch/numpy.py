@@ -65,10 +65,8 @@ def random(shape=(), *, dtype=np.float64, rng: np.random.Generator | None = None
     shape = batch_shape(shape)
     if np.dtype(dtype) not in (np.float32, np.float64):
         raise TypeError(f"Expected `dtype` to be float32 or float64, got {np.dtype(dtype)}.")
-    u = (rng or np.random.default_rng()).random(shape + (3,))
-    a, b = np.sqrt(1 - u[..., 0]), np.sqrt(u[..., 0])
-    t2, t3 = 2 * np.pi * u[..., 1], 2 * np.pi * u[..., 2]
-    return np.stack([b * np.cos(t3), a * np.sin(t2), a * np.cos(t2), b * np.sin(t3)], axis=-1).astype(dtype)
+    u = (rng or np.random.default_rng()).random(shape + (3,), dtype=np.dtype(dtype).type)
+    return _numpy.run(_algebra.UNIFORM_ROTATION, (u,))
 
 
 __all__ = [

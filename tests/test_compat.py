@@ -47,3 +47,65 @@ def test_plyfile_internal_returning_something_else_fails_clearly(monkeypatch):
     monkeypatch.setattr(plyfile.PlyData, "_parse_header", staticmethod(lambda stream: ("vertex", 7)))
     with pytest.raises(RuntimeError, match=rf"^plyfile {PLYFILE_VERSION}: PlyData\._parse_header returned tuple, "):
         _compat.parse_ply_header(io.BytesIO(HEADER))
+
+
+# ---------------------------------------------------------------------------------------------
+# Every internal, Warp's and torch's included
+# ---------------------------------------------------------------------------------------------
+
+
+def _version(library: str) -> str:
+    name = {"warp": "warp-lang"}.get(library, library)
+    return importlib.metadata.version(name)
+
+
+@pytest.mark.parametrize("item", _compat.INTERNALS, ids=lambda item: f"{item.library}:{item.name}")
+def test_each_internal_is_where_quatbatch_expects_it(item):
+    assert item.check(), (
+        f"{item.library} {_version(item.library)}: {item.name} is gone or changed ({item.purpose}); "
+        "quatbatch falls back to the public path, slower: update quatbatch/_compat.py"
+    )
+
+
+def test_the_public_launch_path_gives_the_same_results(monkeypatch):
+    """With Warp's launch internals missing, every call takes wp.launch: same numbers."""
+    import torch
+
+    import quatbatch as qb
+    from quatbatch import _runtime
+
+    q, v = qb.random(1000, dtype=torch.float64), torch.randn(1000, 3, dtype=torch.float64)
+    fast = qb.rotate(q[:1], v), qb.multiply(q, q), qb.to_axis_angle(q)
+    saved = dict(_runtime._recorded.cache)
+    _runtime._recorded.cache.clear()
+    monkeypatch.setattr(_compat, "_has_ctype", lambda: False)
+    try:
+        slow = qb.rotate(q[:1], v), qb.multiply(q, q), qb.to_axis_angle(q)
+        assert all(launch.cmd is None for launch in _runtime._recorded.cache.values())
+    finally:
+        _runtime._recorded.cache.clear()
+        _runtime._recorded.cache.update(saved)
+    torch.testing.assert_close(slow[0], fast[0], rtol=0, atol=0)
+    torch.testing.assert_close(slow[1], fast[1], rtol=0, atol=0)
+    torch.testing.assert_close(slow[2], fast[2], rtol=0, atol=0)
+
+
+def test_importing_and_calling_quatbatch_leaves_warps_settings_alone():
+    import subprocess
+    import sys
+    import textwrap
+
+    code = textwrap.dedent(
+        """
+        import warp as wp
+        wp.config.log_level = wp.LOG_INFO
+        wp.config.verbose = True
+        import quatbatch as qb
+        import quatbatch.numpy as qbn
+        import numpy as np
+        qbn.rotate(np.array([1.0, 0, 0, 0]), np.ones(3))
+        print(wp.config.log_level == wp.LOG_INFO, wp.config.verbose)
+        """
+    )
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert result.stdout.split()[-2:] == ["True", "True"], result.stdout + result.stderr

@@ -58,7 +58,10 @@ def test_opcheck_every_custom_op(op, layout):
     forward and the backward custom op of every declared op."""
     g = torch.Generator().manual_seed(0)
     shapes = [(6,)] * len(op.inputs) if layout == "paired" else [(2, 1)] + [(3,)] * (len(op.inputs) - 1)
-    args = [_sample(k, s, g).requires_grad_() for k, s in zip(op.input_kinds, shapes)]
+    if op.name == "uniform_rotation":  # its domain: uniform numbers in [0, 1)
+        args = [torch.rand(shapes[0] + (3,), dtype=torch.float64, generator=g).requires_grad_()]
+    else:
+        args = [_sample(k, s, g).requires_grad_() for k, s in zip(op.input_kinds, shapes)]
     compiled = _torch.compiled(op)
     torch.library.opcheck(compiled.forward, tuple(args))
     batch = torch.broadcast_shapes(*(s for s in shapes))
