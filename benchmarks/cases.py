@@ -611,12 +611,9 @@ for _name, _label, _build in (
         f"qb.rotate {qb.DEFAULT_METHOD}, forward + backward, CUDA graph replay",
         _graph_grad,
     ),
+    # (pytorch3d's quaternion_invert copies a constant from the host on every call, which a CUDA
+    # graph cannot capture: its style is measured launched directly only)
     ("graph/isaaclab-style", "Isaac-Lab-style quat_apply, CUDA graph replay", _graph_peer(peers.isaaclab_quat_apply)),
-    (
-        "graph/pytorch3d-style",
-        "pytorch3d-style quaternion_apply, CUDA graph replay",
-        _graph_peer(peers.pytorch3d_quaternion_apply),
-    ),
 ):
     register(
         Case(

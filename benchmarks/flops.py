@@ -509,30 +509,31 @@ HAND_COUNTS = {
     # a = q (0, v): a full product, 16 mul 12 add (q0*0 and 0*qv run: IEEE); b = a q*: its scalar
     # part is dead, the vector part 12 mul 9 add; q* costs 3 negations
     "rotate/sandwich+unit": (28, 21, 0),
-    # as above with q^-1 = q*/|q|^2: + |q|^2 (4 mul 3 add) + 4 divisions
-    "rotate/sandwich": (32, 24, 4),
+    # as above with q^-1 = q* (1/||q||^2): + ||q||^2 (4 mul 3 add) + 1 division + 4 mul
+    "rotate/sandwich": (36, 24, 1),
     # (w^2 - u.u) v: 4 mul 3 add + 3 mul; 2w (u x v): 1 + 6 + 3 mul, 3 add; 2(u.v) u: 3 + 1 + 3 mul,
     # 2 add; two vector sums: 6 add -> 24 mul, 14 add
     "rotate/rodrigues+unit": (24, 14, 0),
-    # + |q|^2: its four squares are shared with w^2 and u.u (0 mul) but summed in another order
-    # (3 add), then 3 divisions
-    "rotate/rodrigues": (24, 17, 3),
+    # + ||q||^2: its four squares are shared with w^2 and u.u (0 mul) but summed in another order
+    # (3 add), then 1 division (its reciprocal) and 3 mul
+    "rotate/rodrigues": (27, 17, 1),
     # the unit matrix: 9 unique products (xx yy zz xy xz yz wx wy wz), 9 doublings, 12 adds; R v: 9 mul 6 add
     "rotate/matrix+unit": (27, 18, 0),
     # the normalising matrix: |q|^2 (4 mul 3 add), s = 1/|q|^2 (1 div), 6 more unique products,
     # 6 doublings, 9 scalings by s, 13 adds (w^2 + x^2 and w^2 - x^2 each shared once); R v: 9 mul 6 add
     "rotate/matrix": (34, 22, 1),
     "apply_matrix": (9, 6, 0),
-    # n = axis/||axis|| with the length scaled by its largest component m (1/m: 1 div; 3 mul; the
-    # dot: 3 mul 2 add; m * sqrt: 1 mul; then 3 div); c v (3); s (n x v) (6 + 3 mul, 3 add);
-    # (1 - c)(n.v) n (3 + 1 + 3 mul, 1 + 2 add); two vector sums (6 add)
-    "rotate_axis_angle": (26, 14, 4),
-    # shared quaternion, the operations that depend on the point: rodrigues keeps 19 mul 11 add 3 div;
+    # n = axis (1/||axis||) with the length scaled by its largest component m (1/m: 1 div; 3 mul;
+    # the dot: 3 mul 2 add; m * sqrt: 1 mul; then 1 div and 3 mul); c v (3); s (n x v) (6 + 3 mul,
+    # 3 add); (1 - c)(n.v) n (3 + 1 + 3 mul, 1 + 2 add); two vector sums (6 add)
+    "rotate_axis_angle": (29, 14, 2),
+    # shared quaternion, the operations that depend on the point: rodrigues keeps 19 mul 11 add and
+    # the 3 scalings by 1/||q||^2;
     # the matrix form keeps R v only
-    "rotate/rodrigues@shared": (19, 11, 3),
+    "rotate/rodrigues@shared": (22, 11, 0),
     "rotate/matrix@shared": (9, 6, 0),
     # zeros folded: the sandwich's first product loses q0*0 and 0*qv (4 mul, 4 add; its 0 - q.v
     # becomes a negation)
     "rotate/sandwich+unit@folded": (24, 17, 0),
-    "rotate/sandwich@folded": (28, 20, 4),
+    "rotate/sandwich@folded": (32, 20, 1),
 }

@@ -7,7 +7,10 @@ quaternion, so neither is used here. ``||q||`` is the Euclidean length and ``||q
 square (the note writes the squared norm as ``|q|``).
 
 Every function is generic over the scalar type (float32 / float64): ``typing.Any`` in the
-signature, constants built as ``type(w)(c)`` so no literal silently promotes or truncates.
+signature, constants built as ``type(w)(c)`` so no literal silently promotes or truncates. A
+vector divided by a scalar is multiplied by its reciprocal instead: a division costs several
+instructions on a GPU, and the kernels there are bound by instructions almost as much as by
+bytes (one rounding more, well inside every tolerance).
 
 Gradients: each ``*_vjp`` takes the function's arguments and the gradient ``g`` of its result and
 returns the gradients of its arguments (a vector-Jacobian product), written out by hand: the
@@ -122,30 +125,30 @@ def norm_vjp(q: Any, g: Any):
 @wp.func
 def inverse(q: Any):
     """The note's q^-1 = q* / ||q||^2 (conjugate over squared norm); NaN for the zero quaternion."""
-    return conjugate(q) / norm_squared(q)
+    return conjugate(q) * (type(q[0])(1.0) / norm_squared(q))  # one division, not four
 
 
 @wp.func
 def inverse_vjp(q: Any, g: Any):
     """With c = q* and n = q.q: d(c/n) = dc/n - c (2 q.dq)/n^2, so dL/dq = g*/n - 2 (g.c/n^2) q."""
-    n = norm_squared(q)
-    return conjugate(g) / n - ((type(n)(2.0) * wp.dot(g, conjugate(q))) / (n * n)) * q
+    r = type(q[0])(1.0) / norm_squared(q)
+    return conjugate(g) * r - ((type(r)(2.0) * wp.dot(g, conjugate(q))) * (r * r)) * q
 
 
 @wp.func
 def normalize(q: Any):
     """The unit quaternion q / ||q||; the zero quaternion gives NaN (0/0), never a silent
     identity."""
-    return q / norm(q)
+    return q * (type(q[0])(1.0) / norm(q))
 
 
 @wp.func
 def normalize_vjp(q: Any, g: Any):
     """With u = q/||q||: du = (dq - u (u.dq)) / ||q||, so dL/dq = (g - (g.u) u) / ||q||, orthogonal
     to q (the result does not depend on ||q||)."""
-    n = norm(q)
-    u = q / n
-    return (g - wp.dot(g, u) * u) / n
+    r = type(q[0])(1.0) / norm(q)
+    u = q * r
+    return (g - wp.dot(g, u) * u) * r
 
 
 @wp.func

@@ -61,7 +61,7 @@ def rotate_rodrigues_unit(q: Any, v: Any):
 @wp.func
 def rotate_rodrigues(q: Any, v: Any):
     """The vector expansion divided by ||q||^2: the rotation of q/||q|| without trigonometry."""
-    return rotate_rodrigues_unit(q, v) / norm_squared(q)
+    return rotate_rodrigues_unit(q, v) * (type(q[0])(1.0) / norm_squared(q))
 
 
 @wp.func
@@ -147,7 +147,7 @@ def normalising_rotation_grad(q: Any, v: Any, g: Any, gv: Any):
     dL/dq = q (0, 2 v ^ gv) / ||q||^2. It is orthogonal to q exactly as a formula (the loss
     does not depend on |q|), so raw 4-vectors train without renormalising."""
     two = type(q[0])(2.0)
-    return hamilton_product(q, pure(two * wp.cross(v, gv))) / norm_squared(q)
+    return hamilton_product(q, pure(two * wp.cross(v, gv))) * (type(q[0])(1.0) / norm_squared(q))
 
 
 @wp.func
@@ -185,7 +185,7 @@ def quat_to_matrix_vjp(q: Any, gm: Any):
     q (0, 2 c) / ||q||^2 with c the axial vector of W - W^T, W = R^T dL/dR."""
     w = wp.transpose(quat_to_matrix(q)) @ gm
     c = wp.vector(w[2, 1] - w[1, 2], w[0, 2] - w[2, 0], w[1, 0] - w[0, 1])
-    return hamilton_product(q, pure(type(q[0])(2.0) * c)) / norm_squared(q)
+    return hamilton_product(q, pure(type(q[0])(2.0) * c)) * (type(q[0])(1.0) / norm_squared(q))
 
 
 @wp.func
