@@ -124,6 +124,12 @@ def to_matrix(front, q, *, assume_unit=False, out=None):
 
     Returns:
         ``(..., 3, 3)`` {array}; NaN in rows where ``q`` is zero (unless ``assume_unit``).
+
+    Example:
+        >>> to_matrix({new}([0., 0, 0, 1]))  # a half turn about z
+        {array}([[-1.,  0.,  0.],
+               [ 0., -1.,  0.],
+               [ 0.,  0.,  1.]])
     """
     return front.run(TO_MATRIX_UNIT if flag("assume_unit", assume_unit) else TO_MATRIX, (q,), out)
 
@@ -146,6 +152,10 @@ def from_matrix(front, matrix, *, out=None):
     Returns:
         ``(..., 4)`` {array}, scalar first ``(w, x, y, z)``; NaN in the rows whose determinant is
         not positive (a reflection or a singular matrix has no nearest proper rotation here).
+
+    Example:
+        >>> from_matrix(2 * to_matrix({new}([0., 0, 0, 1])))  # the scale does not matter
+        {array}([0., 0., 0., 1.])
     """
     return front.run(FROM_MATRIX, (matrix,), out)
 

@@ -33,6 +33,11 @@ def random(
     Raises:
         TypeError: a shape that is not ints (``True`` included), or another dtype.
         ValueError: a negative size.
+
+    Example:
+        >>> q = random((2, 3), generator=torch.Generator().manual_seed(0))
+        >>> q.shape, bool(torch.allclose(norm(q), torch.ones(2, 3)))
+        (torch.Size([2, 3, 4]), True)
     """
     shape = batch_shape(shape)
     if dtype not in (torch.float32, torch.float64):

@@ -61,6 +61,11 @@ def random(shape=(), *, dtype=np.float64, rng: np.random.Generator | None = None
     Raises:
         TypeError: a shape that is not ints (``True`` included), or another dtype.
         ValueError: a negative size.
+
+    Example:
+        >>> q = random((2, 3), rng=np.random.default_rng(0))
+        >>> q.shape, bool(np.allclose(norm(q), 1))
+        ((2, 3, 4), True)
     """
     shape = batch_shape(shape)
     if np.dtype(dtype) not in (np.float32, np.float64):
