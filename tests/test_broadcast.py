@@ -115,19 +115,34 @@ def test_inputs_are_never_modified(rng, device):
     torch.testing.assert_close(qr.detach(), q0, rtol=0, atol=0)
 
 
-def test_large_batch_uses_threads_and_matches_single_thread(rng):
+def test_large_batch_uses_threads_and_matches_single_thread(rng, monkeypatch):
+    import threading
+
+    from quatbatch import _compat
+
+    ran_on: list[int] = []
+    launch = _compat.RecordedLaunch.__call__
+
+    def recording(self, *args, **kwargs):  # which threads run the launches
+        ran_on.append(threading.get_ident())
+        return launch(self, *args, **kwargs)
+
+    monkeypatch.setattr(_compat.RecordedLaunch, "__call__", recording)
     n = 300_000  # several slices of the CPU launch
     q = torch.from_numpy(rng.normal(size=(n, 4))).float()
     v = torch.from_numpy(rng.normal(size=(n, 3))).float()
-    before = qb.get_num_threads()
     try:
         qb.set_num_threads(1)
         one = [qb.rotate(q, v, method=m) for m in METHODS]
+        threads_one = set(ran_on)
+        ran_on.clear()
         qb.set_num_threads(4)
         four = [qb.rotate(q, v, method=m) for m in METHODS]
+        threads_four = set(ran_on)
     finally:
         qb.set_num_threads(None)
+    assert threads_one == {threading.get_ident()}  # one thread: the caller's
+    assert len(threads_four) == 4 and threading.get_ident() in threads_four  # the caller and 3 more
     assert qb.get_num_threads() == torch.get_num_threads()
     for a, b in zip(one, four):
         torch.testing.assert_close(a, b, rtol=0, atol=0)  # disjoint slices: bitwise equal
-    del before
