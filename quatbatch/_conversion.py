@@ -178,6 +178,8 @@ def from_euler_zxz(front, phi, theta, psi, *, out=None):
     Returns:
         ``(..., 4)`` unit quaternion, scalar first ``(w, x, y, z)``.
     """
+    if front.is_array(phi) and front.is_array(theta) and front.is_array(psi):  # the common call
+        return front.run(FROM_EULER_ZXZ, (phi, theta, psi), out)
     angles = {"phi": phi, "theta": theta, "psi": psi}
     name = next((n for n, a in angles.items() if front.is_array(a)), None)
     if name is None:

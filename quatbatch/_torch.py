@@ -209,13 +209,12 @@ def _new_entry(op: Op, args, stores, adjoint, threads) -> _runtime.Prepared | _p
 
 
 def _empty_outputs(op: Op, plan: _plan.Plan, like: torch.Tensor, stores=None) -> list[torch.Tensor]:
-    outs = []
-    for j, shape in enumerate(plan.out_shapes):
-        if stores is not None and not stores[j]:
-            outs.append(like.new_empty(0))
-        else:
-            outs.append(torch.empty(shape, dtype=like.dtype, device=like.device))
-    return outs
+    if stores is None:
+        return [torch.empty(shape, dtype=like.dtype, device=like.device) for shape in plan.out_shapes]
+    return [
+        torch.empty(shape, dtype=like.dtype, device=like.device) if store else like.new_empty(0)
+        for shape, store in zip(plan.out_shapes, stores)
+    ]
 
 
 def direct(op: Op, args: Sequence[torch.Tensor], outs: list | None = None, stores=None) -> list[torch.Tensor]:
