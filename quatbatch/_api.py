@@ -6,12 +6,12 @@ first ``(w, x, y, z)``; points ``(..., 3)``; rotation is active on column vector
 
 from __future__ import annotations
 
-from . import _algebra, _conversion, _public, _rotation, _torch
+from . import _algebra, _conversion, _pose, _public, _rotation, _torch
 from ._random import random
 from ._rotation import DEFAULT_METHOD
 from ._runtime import get_num_threads, set_num_threads
 
-_concepts = (_algebra, _rotation, _conversion)  # each registers its templates on import
+_concepts = (_algebra, _rotation, _conversion, _pose)  # each registers its templates on import
 _bound = _public.bind(_torch.FRONT, "quatbatch", {"array": "tensor", "new": "torch.tensor"})
 
 multiply = _bound["multiply"]
@@ -32,6 +32,19 @@ from_euler_zxz = _bound["from_euler_zxz"]
 to_euler_zxz = _bound["to_euler_zxz"]
 wxyz_to_xyzw = _bound["wxyz_to_xyzw"]
 xyzw_to_wxyz = _bound["xyzw_to_wxyz"]
+transform = _bound["transform"]
+transform_inverse = _bound["transform_inverse"]
+compose_poses = _bound["compose_poses"]
+invert_pose = _bound["invert_pose"]
+pose_to_matrix = _bound["pose_to_matrix"]
+pose_from_matrix = _bound["pose_from_matrix"]
+apply_homogeneous = _bound["apply_homogeneous"]
+to_dual_quaternion = _bound["to_dual_quaternion"]
+from_dual_quaternion = _bound["from_dual_quaternion"]
+dual_quaternion_multiply = _bound["dual_quaternion_multiply"]
+dual_quaternion_transform = _bound["dual_quaternion_transform"]
+from_warp_transform = _bound["from_warp_transform"]
+to_warp_transform = _bound["to_warp_transform"]
 
 # every custom op exists before anything traces a call (torch.compile must not meet a
 # registration mid-trace)
@@ -39,25 +52,38 @@ _torch.register_all()
 
 __all__ = [
     "DEFAULT_METHOD",
+    "apply_homogeneous",
     "apply_matrix",
+    "compose_poses",
     "conjugate",
+    "dual_quaternion_multiply",
+    "dual_quaternion_transform",
     "from_axis_angle",
+    "from_dual_quaternion",
     "from_euler_zxz",
     "from_matrix",
+    "from_warp_transform",
     "get_num_threads",
     "inverse",
+    "invert_pose",
     "multiply",
     "norm",
     "norm_squared",
     "normalize",
+    "pose_from_matrix",
+    "pose_to_matrix",
     "random",
     "rotate",
     "rotate_axis_angle",
     "rotate_frame",
     "set_num_threads",
     "to_axis_angle",
+    "to_dual_quaternion",
     "to_euler_zxz",
     "to_matrix",
+    "to_warp_transform",
+    "transform",
+    "transform_inverse",
     "wxyz_to_xyzw",
     "xyzw_to_wxyz",
 ]
