@@ -43,11 +43,15 @@ def test_compile_dynamic_shapes():
 
 
 def _sample(kind, shape, g):
-    """Valid values of one operand kind: unit quaternions, rotation matrices, the rest normal."""
+    """Valid values of one operand kind: unit quaternions, rotation matrices, rigid 4x4 matrices
+    (last row 0 0 0 1), the rest normal."""
     if kind.shape == (4,):
         return qb.random(shape, dtype=torch.float64, generator=g)
     if kind.shape == (3, 3):
         return qb.to_matrix(qb.random(shape, dtype=torch.float64, generator=g))
+    if kind.shape == (4, 4):
+        q = qb.random(shape, dtype=torch.float64, generator=g)
+        return qb.pose_to_matrix(q, torch.randn(shape + (3,), dtype=torch.float64, generator=g))
     return torch.randn(shape + kind.shape, dtype=torch.float64, generator=g)
 
 

@@ -50,7 +50,7 @@ import torch
 from conftest import METHODS, TOL, assert_close, np_hamilton, quaternions, scipy_rotation
 from hypothesis import given
 from hypothesis import strategies as st
-from scipy.spatial.transform import Rotation
+from scipy.spatial.transform import RigidTransform, Rotation
 
 import quatbatch as qb
 
@@ -128,6 +128,41 @@ def _draw_matrix(rng, shape, regime):
     return m.reshape(shape)
 
 
+def _draw_rigid(rng, shape, regime):
+    """Homogeneous 4x4 matrices [[B, c], [0, 0, 0, 1]]: B a uniform rotation, or (``affine``,
+    for apply_homogeneous, linear in the top rows) any 3x3 block."""
+    n = _rows(shape, 2)
+    m = np.zeros((n, 4, 4))
+    m[:, 3, 3] = 1.0
+    m[:, :3, 3] = rng.normal(scale=3.0, size=(n, 3))
+    if regime == "affine":
+        m[:, :3, :3] = rng.normal(size=(n, 3, 3))
+    elif n:
+        m[:, :3, :3] = Rotation.from_quat(rng.normal(size=(n, 4))).as_matrix()
+    return m.reshape(shape)
+
+
+def _draw_dual_quat(rng, shape, regime):
+    """Unit dual quaternions of uniform poses, each with a random sign; ``scaled``: times a factor
+    in [0.2, 5], with a part along the real part added to the dual one (both normalised away)."""
+    n = _rows(shape, 1)
+    if not n:
+        return np.zeros(shape)
+    tf = RigidTransform.from_components(rng.normal(scale=3.0, size=(n, 3)), Rotation.from_quat(rng.normal(size=(n, 4))))
+    dq = tf.as_dual_quat(scalar_first=True) * rng.choice([-1.0, 1.0], size=(n, 1))
+    if regime == "scaled":
+        dq = dq * rng.uniform(0.2, 5.0, size=(n, 1))
+        dq[:, 4:] += rng.normal(size=(n, 1)) * dq[:, :4]
+    return dq.reshape(shape)
+
+
+def _draw_warp_transform(rng, shape, regime):
+    """Warp's (px, py, pz, qx, qy, qz, qw): a translation and a quaternion from conftest's regimes."""
+    n = _rows(shape, 1)
+    q = quaternions(rng, n, regime)
+    return np.concatenate([rng.normal(scale=3.0, size=(n, 3)), q[:, [1, 2, 3, 0]]], -1).reshape(shape)
+
+
 QUAT = Domain(
     "quat",
     ("uniform", "non_unit", "identity", "near_identity", "near_pi"),
@@ -141,6 +176,10 @@ AXIS = Domain("axis", ("unit", "any_length"), _draw_axis)
 ANGLE = Domain("angle", ("any", "small"), _draw_angle)
 ROTATION_MATRIX = Domain("rotation_matrix", ("rotation",), _draw_matrix, constant_element=False)
 MATRIX = Domain("matrix", ("rotation", "general"), _draw_matrix)
+RIGID_MATRIX = Domain("rigid_matrix", ("rigid",), _draw_rigid, constant_element=False)
+AFFINE_MATRIX = Domain("affine_matrix", ("rigid", "affine"), _draw_rigid, constant_element=False)
+DUAL_QUAT = Domain("dual_quat", ("unit", "scaled"), _draw_dual_quat)
+WARP_TRANSFORM = Domain("warp_transform", ("uniform", "non_unit", "identity"), _draw_warp_transform)
 
 
 # -------------------------------------------------------------------------------------------
@@ -216,6 +255,83 @@ def _ref_to_euler_zxz(q):
     return (_scipy(q).as_euler("zxz").reshape(batch + (3,)),)
 
 
+def _rigid(q, t):
+    return RigidTransform.from_components(t.reshape(-1, 3), _scipy(q))
+
+
+def _ref_transform(q, t, v, *, inverse=False):
+    batch = v.shape[:-1]
+    if math.prod(batch) == 0:
+        return (np.zeros(batch + (3,)),)
+    return (_rigid(q, t).apply(v.reshape(-1, 3), inverse=inverse).reshape(batch + (3,)),)
+
+
+def _ref_compose_poses(q1, t1, q2, t2):
+    batch = q1.shape[:-1]
+    if math.prod(batch) == 0:
+        return np.zeros(batch + (4,)), np.zeros(batch + (3,))
+    return np_hamilton(q1, q2), _scipy(q1).apply(t2.reshape(-1, 3)).reshape(batch + (3,)) + t1
+
+
+def _ref_invert_pose(q, t):
+    batch = q.shape[:-1]
+    if math.prod(batch) == 0:
+        return np.zeros(batch + (4,)), np.zeros(batch + (3,))
+    return q * CONJ / (q * q).sum(-1, keepdims=True), -_scipy(q).inv().apply(t.reshape(-1, 3)).reshape(batch + (3,))
+
+
+def _ref_pose_to_matrix(q, t):
+    batch = q.shape[:-1]
+    if math.prod(batch) == 0:
+        return (np.zeros(batch + (4, 4)),)
+    return (_rigid(q, t).as_matrix().reshape(batch + (4, 4)),)
+
+
+def _ref_pose_from_matrix(m):
+    batch = m.shape[:-2]
+    if math.prod(batch) == 0:
+        return np.zeros(batch + (4,)), np.zeros(batch + (3,))
+    t, rot = RigidTransform.from_matrix(m.reshape(-1, 4, 4)).as_components()
+    return rot.as_quat(scalar_first=True).reshape(batch + (4,)), t.reshape(batch + (3,))
+
+
+def _ref_apply_homogeneous(m, v):
+    return (np.einsum("...ij,...j->...i", m[..., :3, :3], v) + m[..., :3, 3],)
+
+
+def _ref_to_dual_quaternion(q, t):
+    # written out: (r, 1/2 (0, t) r) with r = q/|q| (its sign kept, unlike SciPy's as_dual_quat)
+    r = q / np.sqrt((q * q).sum(-1, keepdims=True))
+    return (np.concatenate([r, 0.5 * np_hamilton(np.concatenate([np.zeros(t.shape[:-1] + (1,)), t], -1), r)], -1),)
+
+
+def _ref_from_dual_quaternion(dq):
+    batch = dq.shape[:-1]
+    if math.prod(batch) == 0:
+        return np.zeros(batch + (4,)), np.zeros(batch + (3,))
+    r = dq[..., :4]
+    t, _ = RigidTransform.from_dual_quat(dq.reshape(-1, 8), scalar_first=True).as_components()
+    return r / np.sqrt((r * r).sum(-1, keepdims=True)), t.reshape(batch + (3,))
+
+
+def _ref_dual_quaternion_multiply(a, b):
+    real = np_hamilton(a[..., :4], b[..., :4])
+    return (np.concatenate([real, np_hamilton(a[..., :4], b[..., 4:]) + np_hamilton(a[..., 4:], b[..., :4])], -1),)
+
+
+def _ref_dual_quaternion_transform(dq, v):
+    batch = v.shape[:-1]
+    if math.prod(batch) == 0:
+        return (np.zeros(batch + (3,)),)
+    tf = RigidTransform.from_dual_quat(dq.reshape(-1, 8), scalar_first=True)
+    return (tf.apply(v.reshape(-1, 3)).reshape(batch + (3,)),)
+
+
+def _ref_to_warp_transform(q, t):
+    u = q / np.sqrt((q * q).sum(-1, keepdims=True))
+    return (np.concatenate([t, u[..., [1, 2, 3, 0]]], -1),)
+
+
 # Keys: where the representation is not unique, compare something that is.
 
 
@@ -232,6 +348,11 @@ def _axis_angle_key(axis, angle):
     k = k - np.swapaxes(k, -1, -2)
     a = angle[..., None, None]
     return angle, np.eye(3) + np.sin(a) * k + (1 - np.cos(a)) * (k @ k)
+
+
+def _pose_key(q, t):
+    """(q q^T, t): the same for q and -q."""
+    return _sign_free(q)[0], t
 
 
 def _angles_key(angles):
@@ -296,6 +417,11 @@ V = Operand("points", (3,), POINTS)
 ROTATION_OPTIONS = {"method": (OMIT, *METHODS), "assume_unit": (False, True)}
 UNIT_ONLY = {"assume_unit": (True,)}
 CONJ = np.array([1.0, -1.0, -1.0, -1.0])
+TR = Operand("t", (3,), POINTS)
+DQ = Operand("dq", (8,), DUAL_QUAT)
+#: a pose's results add a rotated vector and a translation, which can cancel in a row: judged
+#: against that row's magnitude, rounding of the terms (|x| + |t|) counts a few times more
+POSE_FACTOR = {torch.float32: 4.0, torch.float64: 4.0}
 
 TABLE: tuple[Op, ...] = (
     Op("multiply", (Operand("p", (4,), QUAT), Q), ((4,),), lambda p, q: (np_hamilton(p, q),)),
@@ -359,6 +485,85 @@ TABLE: tuple[Op, ...] = (
     Op("to_euler_zxz", (Operand("q", (4,), QUAT_EULER),), ((3,),), _ref_to_euler_zxz, key=_angles_key),
     Op("wxyz_to_xyzw", (Q,), ((4,),), lambda q: (q[..., [1, 2, 3, 0]],)),
     Op("xyzw_to_wxyz", (Q,), ((4,),), lambda q: (q[..., [3, 0, 1, 2]],)),
+    Op(
+        "transform",
+        (Q, TR, V),
+        ((3,),),
+        lambda q, t, v, **_: _ref_transform(q, t, v),
+        options=ROTATION_OPTIONS,
+        unit_only=UNIT_ONLY,
+        out=True,
+        in_place="points",
+        factor=POSE_FACTOR,
+    ),
+    Op(
+        "transform_inverse",
+        (Q, TR, V),
+        ((3,),),
+        lambda q, t, v, **_: _ref_transform(q, t, v, inverse=True),
+        options=ROTATION_OPTIONS,
+        unit_only=UNIT_ONLY,
+        out=True,
+        in_place="points",
+        factor=POSE_FACTOR,
+    ),
+    Op(
+        "compose_poses",
+        (
+            Operand("q1", (4,), QUAT),
+            Operand("t1", (3,), POINTS),
+            Operand("q2", (4,), QUAT),
+            Operand("t2", (3,), POINTS),
+        ),
+        ((4,), (3,)),
+        _ref_compose_poses,
+        factor=POSE_FACTOR,
+    ),
+    Op("invert_pose", (Q, TR), ((4,), (3,)), _ref_invert_pose, factor=POSE_FACTOR),
+    Op("pose_to_matrix", (Q, TR), ((4, 4),), _ref_pose_to_matrix),
+    Op(
+        "pose_from_matrix",
+        (Operand("matrix", (4, 4), RIGID_MATRIX),),
+        ((4,), (3,)),
+        _ref_pose_from_matrix,
+        key=_pose_key,
+    ),
+    Op(
+        "apply_homogeneous",
+        (Operand("matrix", (4, 4), AFFINE_MATRIX), V),
+        ((3,),),
+        _ref_apply_homogeneous,
+        out=True,
+        in_place="points",
+        factor=POSE_FACTOR,
+    ),
+    Op("to_dual_quaternion", (Q, TR), ((8,),), _ref_to_dual_quaternion),
+    Op("from_dual_quaternion", (DQ,), ((4,), (3,)), _ref_from_dual_quaternion, factor=POSE_FACTOR),
+    Op(
+        "dual_quaternion_multiply",
+        (Operand("a", (8,), DUAL_QUAT), Operand("b", (8,), DUAL_QUAT)),
+        ((8,),),
+        _ref_dual_quaternion_multiply,
+        out=True,
+        in_place="a",
+        factor=POSE_FACTOR,
+    ),
+    Op(
+        "dual_quaternion_transform",
+        (DQ, V),
+        ((3,),),
+        _ref_dual_quaternion_transform,
+        out=True,
+        in_place="points",
+        factor=POSE_FACTOR,
+    ),
+    Op(
+        "from_warp_transform",
+        (Operand("xform", (7,), WARP_TRANSFORM),),
+        ((4,), (3,)),
+        lambda x: (x[..., [6, 3, 4, 5]], x[..., :3]),
+    ),
+    Op("to_warp_transform", (Q, TR), ((7,),), _ref_to_warp_transform),
 )
 
 #: public names that take no tensors (constants, the sampler, thread settings)
@@ -772,7 +977,7 @@ THREADED_PATTERNS = {"threaded": ((THREADED,), (THREADED,)), "threaded_shared": 
 #: the ops the threaded patterns run on (they cost ~0.1 s a case): the point transforms, whose
 #: flat kernels are cut into slices or thread offsets by layout, and two ops standing for the
 #: elementwise launcher that every other op shares
-THREADED_OPS = ("rotate", "rotate_frame", "apply_matrix", "multiply", "rotate_axis_angle")
+THREADED_OPS = ("rotate", "rotate_frame", "apply_matrix", "multiply", "rotate_axis_angle", "transform")
 
 
 def canonical_layouts(kind: str, nd: int, batch_ndim: int, domain: Domain, threaded=False) -> list[Layout]:
