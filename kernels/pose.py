@@ -17,6 +17,11 @@ Conventions (DESIGN.md, "Rigid transforms (poses)"):
   ``r``, which normalisation removes, only reaches the scalar of ``d r^-1``);
 * Warp's ``wp.transform``: ``(px, py, pz, qx, qy, qz, qw)``.
 
+Code generation: the op-level funcs unpack their 8-vector and 4x4 operands inline
+(``wp.vector(dq[0], ..., dq[3])``) instead of handing them to accessor funcs: passing those 32-
+and 64-byte values on to a second func stopped LLVM's loop vectoriser on the CPU (measured at
+N = 4e6: ``dual_quaternion_transform`` 4x slower, 14 packed instructions against 94).
+
 Degenerate rows give NaN: a zero quaternion (through the rotation forms' ``1/||q||^2``), a zero
 real part, and a 4x4 matrix whose last row is not exactly ``(0, 0, 0, 1)`` (checked here too, so
 a call that skips the front's value check still marks the row).
@@ -41,8 +46,6 @@ from .quaternion import (
     xyzw_to_wxyz,
 )
 from .rotation import (
-    matrix_vector,
-    matrix_vector_vjp,
     normalising_rotation_grad,
     point_rotation,
     quat_to_matrix,
@@ -166,10 +169,19 @@ def translation_column(m: Any):
 
 
 @wp.func
-def is_homogeneous(m: Any):
-    """Whether the last row is exactly ``(0, 0, 0, 1)`` (false for NaN entries), SciPy's test."""
-    zero = type(m[3, 3])(0.0)
-    return m[3, 0] == zero and m[3, 1] == zero and m[3, 2] == zero and m[3, 3] == type(zero)(1.0)
+def is_homogeneous(a: Any, b: Any, c: Any, d: Any):
+    """Whether a last row ``(a, b, c, d)`` is exactly ``(0, 0, 0, 1)`` (false for NaN entries),
+    SciPy's test. (The four scalars, not the matrix: see the module's note on code generation.)"""
+    zero = type(a)(0.0)
+    return a == zero and b == zero and c == zero and d == type(a)(1.0)
+
+
+@wp.func
+def bad_homogeneous_row(m: Any):
+    """1 where the last row is not exactly ``(0, 0, 0, 1)``, else 0: the per-row flag of the
+    front's value check (one read of the matrices at kernel speed)."""
+    one = type(m[3, 3])(1.0)
+    return wp.where(is_homogeneous(m[3, 0], m[3, 1], m[3, 2], m[3, 3]), type(one)(0.0), one)
 
 
 @wp.func
@@ -181,7 +193,8 @@ def pose_to_matrix(q: Any, t: Any):
 @wp.func
 def pose_to_matrix_vjp(q: Any, t: Any, g: Any):
     """The matrix's VJP on the rotation block; the translation column's cotangent for ``t``."""
-    return quat_to_matrix_vjp(q, rotation_block(g)), translation_column(g)
+    block = wp.matrix(g[0, 0], g[0, 1], g[0, 2], g[1, 0], g[1, 1], g[1, 2], g[2, 0], g[2, 1], g[2, 2], shape=(3, 3))
+    return quat_to_matrix_vjp(q, block), wp.vector(g[0, 3], g[1, 3], g[2, 3])
 
 
 @wp.func
@@ -192,7 +205,7 @@ def pose_from_matrix(m: Any):
     (``det <= 0``, non-finite)."""
     q = from_matrix(rotation_block(m))
     t = translation_column(m)
-    if not is_homogeneous(m) or not (q[0] == q[0]):
+    if not is_homogeneous(m[3, 0], m[3, 1], m[3, 2], m[3, 3]) or not (q[0] == q[0]):
         return nan_quaternion(t[0]), nan_vector3(t[0])
     return q, t
 
@@ -205,19 +218,23 @@ def pose_from_matrix_vjp(m: Any, gq: Any, gt: Any):
 
 @wp.func
 def apply_homogeneous(m: Any, v: Any):
-    """``M [v; 1]`` for a rigid-form ``M``: the block times ``v`` plus the last column, the block
-    taken as it stands (like ``matrix_vector``). NaN where the last row is not ``(0, 0, 0, 1)``:
-    that matrix is not an affine map, and ignoring its last row would be silently wrong."""
-    if not is_homogeneous(m):
+    """The homogeneous form itself, ``M [v; 1]``, its first three entries: ``B v + c`` for
+    ``M = [[B, c], [0, 0, 0, 1]]``, the block taken as it stands. NaN where the last row is not
+    ``(0, 0, 0, 1)``: that matrix is not an affine map, and dropping its fourth entry (or dividing
+    by it) would be silently another function."""
+    if not is_homogeneous(m[3, 0], m[3, 1], m[3, 2], m[3, 3]):
         return nan_vector3(v[0])
-    return matrix_vector(rotation_block(m), v) + translation_column(m)
+    h = m @ wp.vector(v[0], v[1], v[2], type(v[0])(1.0))
+    return wp.vector(h[0], h[1], h[2])
 
 
 @wp.func
 def apply_homogeneous_vjp(m: Any, v: Any, g: Any):
-    """``dL/dM = [[g v^T, g], [0, 0, 0, 0]]``, ``dL/dv = B^T g`` (``matrix_vector_vjp``)."""
-    gb, gv = matrix_vector_vjp(rotation_block(m), v, g)
-    return block_matrix(gb, g, type(g[0])(0.0)), gv
+    """With ``g4 = (g, 0)``: ``dL/dM = g4 [v; 1]^T`` (``[[g v^T, g], [0, 0, 0, 0]]``) and ``dL/dv``
+    the first three entries of ``M^T g4`` (``B^T g``)."""
+    g4 = wp.vector(g[0], g[1], g[2], type(g[0])(0.0))
+    h = wp.transpose(m) @ g4
+    return wp.outer(g4, wp.vector(v[0], v[1], v[2], type(v[0])(1.0))), wp.vector(h[0], h[1], h[2])
 
 
 # ---------------------------------------------------------------------------------------------
@@ -232,13 +249,12 @@ def dual_quaternion(r: Any, d: Any):
 
 
 @wp.func
-def real_part(dq: Any):
-    return wp.vector(dq[0], dq[1], dq[2], dq[3])
-
-
-@wp.func
-def dual_part(dq: Any):
-    return wp.vector(dq[4], dq[5], dq[6], dq[7])
+def zero_real_part(dq: Any):
+    """1 where the real part ``dq[0:4]`` is exactly zero (no rotation, no pose), else 0: the
+    per-row flag of the front's value check. A NaN real part is not flagged (a NaN row)."""
+    zero = type(dq[0])(0.0)
+    is_zero = dq[0] == zero and dq[1] == zero and dq[2] == zero and dq[3] == zero
+    return wp.where(is_zero, type(zero)(1.0), zero)
 
 
 @wp.func
@@ -266,19 +282,19 @@ def dual_translation_vjp(r: Any, d: Any, g: Any):
 @wp.func
 def from_dual_quaternion(dq: Any):
     """``(r/||r||, 2 vec(d r^-1))``: SciPy's ``from_dual_quat`` normalisation, then its pose."""
-    r = real_part(dq)
-    return normalize(r), dual_translation(r, dual_part(dq))
+    r = wp.vector(dq[0], dq[1], dq[2], dq[3])
+    return normalize(r), dual_translation(r, wp.vector(dq[4], dq[5], dq[6], dq[7]))
 
 
 @wp.func
 def dual_quaternion_multiply(a: Any, b: Any):
     """The dual product ``(ar + e ad)(br + e bd) = ar br + e (ar bd + ad br)`` (``e^2 = 0``):
     applying it applies ``b`` first, then ``a``, as ``compose_poses``."""
-    ar = real_part(a)
-    br = real_part(b)
-    return dual_quaternion(
-        hamilton_product(ar, br), hamilton_product(ar, dual_part(b)) + hamilton_product(dual_part(a), br)
-    )
+    ar = wp.vector(a[0], a[1], a[2], a[3])
+    ad = wp.vector(a[4], a[5], a[6], a[7])
+    br = wp.vector(b[0], b[1], b[2], b[3])
+    bd = wp.vector(b[4], b[5], b[6], b[7])
+    return dual_quaternion(hamilton_product(ar, br), hamilton_product(ar, bd) + hamilton_product(ad, br))
 
 
 @wp.func
@@ -286,15 +302,15 @@ def dual_quaternion_transform(dq: Any, v: Any):
     """``R(r/||r||) v + 2 vec(d r^-1)``: the pose of ``from_dual_quaternion`` applied directly,
     the same map as the dual sandwich ``dq (1 + e v) conj(dq)`` for a unit ``dq`` (in about half
     its arithmetic), and defined for any nonzero real part. NaN where ``r = 0``."""
-    r = real_part(dq)
-    return rotate_point(r, v) + dual_translation(r, dual_part(dq))
+    r = wp.vector(dq[0], dq[1], dq[2], dq[3])
+    return rotate_point(r, v) + dual_translation(r, wp.vector(dq[4], dq[5], dq[6], dq[7]))
 
 
 @wp.func
 def dual_quaternion_transform_vjp(dq: Any, v: Any, g: Any):
     """The rotation's VJP in ``r`` and ``v``, plus the translation's in ``r`` and ``d``."""
-    r = real_part(dq)
-    d = dual_part(dq)
+    r = wp.vector(dq[0], dq[1], dq[2], dq[3])
+    d = wp.vector(dq[4], dq[5], dq[6], dq[7])
     g_rot, gv = rotate_point_vjp(r, v, g)
     g_r, g_d = dual_translation_vjp(r, d, g)
     return dual_quaternion(g_rot + g_r, g_d), gv

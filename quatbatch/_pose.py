@@ -8,18 +8,19 @@ the rotation of ``q/||q||``; ``t`` is taken as it stands.
 
 Value checks: a 4x4 matrix's last row and a dual quaternion's real part are values, not shapes.
 ``pose_from_matrix``, ``apply_homogeneous``, ``from_dual_quaternion`` and
-``dual_quaternion_transform`` check them in eager calls (``front.check_homogeneous`` and
-``front.check_dual_quaternion``: a ValueError naming the first bad row; on CUDA the check reads
-one boolean back, a synchronisation). Under ``torch.compile`` and ``torch.func`` transforms the
-values cannot be read without a graph break, so the check is skipped there and the kernels write
-NaN into those rows instead. The other pose functions never look at values (no synchronisation):
-a zero quaternion gives NaN rows, as everywhere.
+``dual_quaternion_transform`` check them before computing anything, in eager calls:
+``front.reject_rows`` runs a per-row flag op (``HOMOGENEOUS_ROW_FLAGS``, ``ZERO_REAL_PART_FLAGS``:
+one more read of the operand at kernel speed) and raises a ValueError naming the first bad row; on
+CUDA it reads one number back, a synchronisation. Under ``torch.compile`` and ``torch.func``
+transforms the values cannot be read without a graph break, so the check is skipped there and the
+kernels write NaN into those rows instead. The other pose functions never look at values (no extra
+read, no synchronisation): a zero quaternion gives NaN rows, as everywhere.
 """
 
 from __future__ import annotations
 
 from quatbatch.kernels import pose, rotation
-from quatbatch.kernels.types import MAT44, QUAT, VEC3, VEC7, VEC8
+from quatbatch.kernels.types import MAT44, QUAT, SCALAR, VEC3, VEC7, VEC8
 
 from ._op import Op, declare
 from ._public import flag, public
@@ -102,6 +103,27 @@ FROM_WARP_TRANSFORM = declare(
 )
 
 TO_WARP_TRANSFORM = declare(Op("to_warp_transform", _POSE, (VEC7,), pose.to_warp_transform, pose.to_warp_transform_vjp))
+
+
+# the per-row flags of the value checks (1 = a bad row), run by front.reject_rows
+HOMOGENEOUS_ROW_FLAGS = declare(
+    Op("homogeneous_row_flags", (("matrix", MAT44),), (SCALAR,), pose.bad_homogeneous_row, function="pose_from_matrix")
+)
+
+ZERO_REAL_PART_FLAGS = declare(
+    Op("zero_real_part_flags", (("dq", VEC8),), (SCALAR,), pose.zero_real_part, function="from_dual_quaternion")
+)
+
+_LAST_ROW = "the last row (0, 0, 0, 1) in every 4x4 matrix"
+_REAL_PART = "a nonzero real part (its first 4 components) in every dual quaternion"
+
+
+def _check_matrix(front, matrix) -> None:
+    front.reject_rows("matrix", matrix, HOMOGENEOUS_ROW_FLAGS, _LAST_ROW, (3,))
+
+
+def _check_dual_quaternion(front, dq) -> None:
+    front.reject_rows("dq", dq, ZERO_REAL_PART_FLAGS, _REAL_PART)
 
 
 def _transform_op(method, assume_unit, inverse: bool) -> Op:
@@ -248,7 +270,7 @@ def pose_from_matrix(front, matrix, *, out=None):
             transforms, where those rows come out NaN instead).
         TypeError: a non-float dtype.
     """
-    front.check_homogeneous("matrix", matrix)
+    _check_matrix(front, matrix)
     return front.run(POSE_FROM_MATRIX, (matrix,), out)
 
 
@@ -269,11 +291,11 @@ def apply_homogeneous(front, matrix, points, *, out=None):
 
     Raises:
         ValueError: wrong shapes, or a last row other than ``(0, 0, 0, 1)`` (as
-            :func:`pose_from_matrix`; this check reads the last rows, and on CUDA synchronises:
-            :func:`transform` is the path without either).
+            :func:`pose_from_matrix`; this check reads the matrices once more, and on CUDA
+            synchronises: :func:`transform` is the path without either).
         TypeError: as :func:`transform`.
     """
-    front.check_homogeneous("matrix", matrix)
+    _check_matrix(front, matrix)
     return front.run(APPLY_HOMOGENEOUS, (matrix, points), out)
 
 
@@ -314,7 +336,7 @@ def from_dual_quaternion(front, dq, *, out=None):
             rows come out NaN instead).
         TypeError: a non-float dtype.
     """
-    front.check_dual_quaternion("dq", dq)
+    _check_dual_quaternion(front, dq)
     return front.run(FROM_DUAL_QUATERNION, (dq,), out)
 
 
@@ -349,11 +371,12 @@ def dual_quaternion_transform(front, dq, points, *, out=None):
         ``(..., 3)`` {array} of the broadcast batch shape.
 
     Raises:
-        ValueError: wrong shapes, or a zero real part (as :func:`from_dual_quaternion`; on CUDA
-            the check synchronises: :func:`transform` is the path without it).
+        ValueError: wrong shapes, or a zero real part (as :func:`from_dual_quaternion`; the check
+            reads ``dq`` once more, and on CUDA synchronises: :func:`transform` is the path
+            without either).
         TypeError: as :func:`transform`.
     """
-    front.check_dual_quaternion("dq", dq)
+    _check_dual_quaternion(front, dq)
     return front.run(DUAL_QUATERNION_TRANSFORM, (dq, points), out)
 
 

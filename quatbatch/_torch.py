@@ -685,62 +685,30 @@ class TorchFront:
         dtype = like.dtype if like.dtype.is_floating_point else torch.float64
         return torch.tensor(float(value), dtype=dtype, device=like.device)
 
-    # Value checks (the pose functions): a value, unlike a shape, can only be known by reading the
-    # data, and on CUDA that is a synchronisation; so they run only where the issue asks (4x4
-    # matrices and dual quaternions read as rigid transforms), and only in eager calls.
-
     @staticmethod
-    def check_homogeneous(name: str, matrix) -> None:
-        """A ValueError unless every 4x4 matrix in ``matrix`` has the last row exactly
-        ``(0, 0, 0, 1)`` (SciPy's test: NaN fails), naming the first bad row and quoting it.
+    def reject_rows(name: str, value, flags: Op, expected: str, part: tuple = ()) -> None:
+        """A value check (a value, unlike a shape, is known only by reading the data): run the
+        declared op ``flags`` (one input, one scalar output per row: nonzero marks a bad row) on
+        ``value`` and raise a ValueError naming the first bad row, ``"Expected `{name}` to have
+        {expected}, got {value[index][part]} at index {index}."``. Called before the op that
+        needs the check, so nothing is written (``out=`` included) when it raises.
 
-        It reads the last rows (one comparison and one reduction; on CUDA one boolean comes back
-        to the host). Skipped where the values cannot be read eagerly, under ``torch.compile``
-        (a graph break), ``torch.func`` transforms (data-dependent control flow), for tensor
-        subclasses (fake tensors) and meta tensors: there the kernels write NaN into those rows.
-        Also skipped for anything but a float tensor of shape ``(..., 4, 4)``, whose problem
-        ``run`` names."""
-        if not _values_readable(matrix, (4, 4)):
+        Cost: one read of ``value`` at kernel speed and a sum over one flag per row (the fastest
+        reduction here: 0/1 flags sum to 0 exactly when none is set); on CUDA the sum's one
+        number comes back to the host, a synchronisation. Skipped where values cannot be read
+        eagerly: under ``torch.compile`` (a graph break), ``torch.func`` transforms
+        (data-dependent control flow), for tensor subclasses (fake tensors) and meta tensors; the
+        ops themselves write NaN into such rows there. ``value`` of the wrong shape or dtype gets
+        the same typed error from ``flags``' validation as from the op's own."""
+        if torch.compiler.is_compiling() or _functorch_active():  # first: dynamo folds the rest away
             return
-        row = matrix[..., 3, :]
-        bad = row != row.new_tensor((0.0, 0.0, 0.0, 1.0))
-        if bool(bad.any()):
-            index = tuple(int(i) for i in bad.any(-1).nonzero()[0])
-            got = tuple(float(x) for x in row[index].tolist())
-            raise ValueError(
-                f"Expected `{name}` to have the last row (0, 0, 0, 1) in every 4x4 matrix, got {got} at index {index}."
-            )
-
-    @staticmethod
-    def check_dual_quaternion(name: str, dq) -> None:
-        """A ValueError if a dual quaternion in ``dq`` ``(..., 8)`` has a zero real part (its
-        first four components all zero: no rotation, no pose), naming the first such row.
-        Skipped as ``check_homogeneous`` is (the kernels then write NaN into those rows)."""
-        if not _values_readable(dq, (8,)):
+        if type(value) is not torch.Tensor or value.device.type == "meta":
             return
-        zero = (dq[..., :4] == 0).all(-1)
-        if bool(zero.any()):
-            index = tuple(int(i) for i in zero.nonzero()[0])
-            raise ValueError(
-                f"Expected `{name}` to have a nonzero real part (its first 4 components) in every dual "
-                f"quaternion, got {tuple(float(x) for x in dq[index].tolist())} at index {index}."
-            )
-
-
-def _values_readable(x, trailing: tuple[int, ...]) -> bool:
-    """Whether a value check can read ``x`` now: not while torch.compile traces (checked first,
-    so dynamo folds the rest away) or a torch.func transform runs, and only for a plain dense
-    float tensor on the CPU or CUDA whose shape ends in ``trailing``."""
-    if torch.compiler.is_compiling() or _functorch_active():
-        return False
-    return (
-        type(x) is torch.Tensor
-        and x.layout == torch.strided
-        and x.dtype.is_floating_point
-        and (x.is_cpu or x.is_cuda)
-        and x.dim() >= len(trailing)
-        and tuple(x.shape[x.dim() - len(trailing) :]) == trailing
-    )
+        bad = run(flags, (value.detach(),))
+        if bad.numel() and bool(bad.sum() > 0):
+            index = tuple(int(i) for i in bad.nonzero()[0])
+            got = tuple(float(x) for x in value[index][part].reshape(-1).tolist())
+            raise ValueError(f"Expected `{name}` to have {expected}, got {got} at index {index}.")
 
 
 def _is_real(value) -> bool:

@@ -585,6 +585,33 @@ def test_validation_errors(call, error, match):
         call()
 
 
+def test_value_check_flags_and_nothing_written_when_a_check_fails():
+    """The per-row flags behind the checks (1 = bad row), on every kind of bad row; and a check
+    that fails raises before the op writes into out=."""
+    from quatbatch import _pose
+
+    m = M.clone()
+    m[1, 3, 0] = -0.0  # still (0, 0, 0, 1): -0 == 0, as SciPy compares
+    m[2, 3, 3] = 1 + 2**-20
+    m[3, 3, 1] = float("nan")
+    m[4, 3, 2] = float("inf")
+    flags = _pose.HOMOGENEOUS_ROW_FLAGS
+    torch.testing.assert_close(qb._torch.run(flags, (m,)), torch.tensor([0.0, 0, 1, 1, 1]))
+    dq = DQ.clone()
+    dq[0, :4] = 0
+    dq[1, :4] = torch.tensor([0.0, -0.0, 0.0, 1e-30])  # tiny, not zero
+    dq[2, :4] = torch.tensor([0.0, 0.0, float("nan"), 0.0])  # a NaN row, not a zero real part
+    dq[3, :4] = -0.0
+    flags = _pose.ZERO_REAL_PART_FLAGS
+    torch.testing.assert_close(qb._torch.run(flags, (dq,)), torch.tensor([1.0, 0, 0, 1, 0]))
+    points = X.clone()
+    with pytest.raises(ValueError, match=r"at index \(2,\)"):
+        qb.apply_homogeneous(m, points, out=points)
+    with pytest.raises(ValueError, match=r"at index \(0,\)"):
+        qb.dual_quaternion_transform(dq, points, out=points)
+    torch.testing.assert_close(points, X, rtol=0, atol=0)  # untouched
+
+
 def test_a_wrong_shape_is_reported_before_any_value_check():
     """The value checks leave malformed arguments to the shape and type checks."""
     with pytest.raises(TypeError, match=r"Expected `matrix` to be a torch.Tensor, got ndarray"):

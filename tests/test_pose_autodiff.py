@@ -137,9 +137,12 @@ def test_transform_quaternion_gradient_is_orthogonal_to_q(rng):
 
 
 def test_the_gradchecks_above_reach_every_declared_pose_op():
-    """The declarations this file's gradchecks reach: every transform form, and the rest."""
+    """The declarations this file's gradchecks reach: every transform form, and the rest. (The
+    value checks' per-row flags are piecewise constant, so not differentiated: they are
+    tested in tests/test_pose.py.)"""
     pose_ops = {op.name for op in vars(_pose).values() if isinstance(op, _pose.Op)}
     pose_ops |= {op.name for op in _pose.TRANSFORM.values()}
+    pose_ops -= {_pose.HOMOGENEOUS_ROW_FLAGS.name, _pose.ZERO_REAL_PART_FLAGS.name}
     assert len(_pose.TRANSFORM) == 12  # 3 methods x assume_unit x (transform, inverse)
     assert pose_ops == {op.name for op in _pose.TRANSFORM.values()} | {
         "compose_poses",
