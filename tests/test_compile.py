@@ -4,8 +4,10 @@ import pytest
 import torch
 from conftest import DEVICES, METHODS
 
+# _api declares every op (`import quatbatch` is lazy): without it OPS is empty when this file is
+# collected alone, and opcheck would be parametrised over nothing
 import quatbatch as qb
-from quatbatch import _op, _torch
+from quatbatch import _api, _op, _torch  # noqa: F401
 
 
 def pipeline(q, v, axis, angle, method):
