@@ -172,5 +172,17 @@ class NumpyFront(Front):
     def scalar(value: float, like: np.ndarray) -> np.ndarray:
         return np.asarray(value, dtype=like.dtype if like.dtype.kind == "f" else np.float64)
 
+    @staticmethod
+    def reject_rows(name: str, value, flags: Op, expected: str, part: tuple = ()) -> None:
+        """The torch front's value check (see ``TorchFront.reject_rows``): run the declared op
+        ``flags`` on ``value`` and raise a ValueError naming the first bad row."""
+        if not isinstance(value, np.ndarray):
+            return  # run() of the op itself names the type error
+        bad = run(flags, (value,))
+        if bad.size and bad.any():
+            index = tuple(int(i) for i in np.argwhere(bad)[0])
+            got = tuple(float(x) for x in np.asarray(value[index][part]).reshape(-1))
+            raise ValueError(f"Expected `{name}` to have {expected}, got {got} at index {index}.")
+
 
 FRONT = NumpyFront()

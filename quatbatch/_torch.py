@@ -671,5 +671,30 @@ class TorchFront(Front):
         dtype = like.dtype if like.dtype.is_floating_point else torch.float64
         return torch.tensor(value, dtype=dtype, device=like.device)
 
+    @staticmethod
+    def reject_rows(name: str, value, flags: Op, expected: str, part: tuple = ()) -> None:
+        """A value check (a value, unlike a shape, is known only by reading the data): run the
+        declared op ``flags`` (one input, one scalar output per row: nonzero marks a bad row) on
+        ``value`` and raise a ValueError naming the first bad row, ``"Expected `{name}` to have
+        {expected}, got {value[index][part]} at index {index}."``. Called before the op that
+        needs the check, so nothing is written (``out=`` included) when it raises.
+
+        Cost: one read of ``value`` at kernel speed and a sum over one flag per row (the fastest
+        reduction here: 0/1 flags sum to 0 exactly when none is set); on CUDA the sum's one
+        number comes back to the host, a synchronisation. Skipped where values cannot be read
+        eagerly: under ``torch.compile`` (a graph break), ``torch.func`` transforms
+        (data-dependent control flow), for tensor subclasses (fake tensors) and meta tensors; the
+        ops themselves write NaN into such rows there. ``value`` of the wrong shape or dtype gets
+        the same typed error from ``flags``' validation as from the op's own."""
+        if torch.compiler.is_compiling() or _functorch_active():  # first: dynamo folds the rest away
+            return
+        if type(value) is not torch.Tensor or value.device.type == "meta":
+            return
+        bad = run(flags, (value.detach(),))
+        if bad.numel() and bool(bad.sum() > 0):
+            index = tuple(int(i) for i in bad.nonzero()[0])
+            got = tuple(float(x) for x in value[index][part].reshape(-1).tolist())
+            raise ValueError(f"Expected `{name}` to have {expected}, got {got} at index {index}.")
+
 
 FRONT = TorchFront()

@@ -50,7 +50,33 @@ def _cases(rng, dtype):
         "to_euler_zxz": [((p,), {})],
         "wxyz_to_xyzw": [((q,), {})],
         "xyzw_to_wxyz": [((q,), {})],
+        "transform": [((q, v[::-1].copy(), v), {"method": m_}) for m_ in ("sandwich", "rodrigues", "matrix")]
+        + [((q[0], v[0], v), {})],
+        "transform_inverse": [((p, v[::-1].copy(), v), {})],
+        "compose_poses": [((p, v, q, v[::-1].copy()), {})],
+        "invert_pose": [((p, v), {})],
+        "pose_to_matrix": [((p, v), {})],
+        "pose_from_matrix": [((_poses(m, v),), {})],
+        "apply_homogeneous": [((_poses(m, v), v[::-1].copy()), {})],
+        "to_dual_quaternion": [((p, v), {})],
+        "from_dual_quaternion": [((_dual(q, v),), {})],
+        "dual_quaternion_multiply": [((_dual(q, v), _dual(p / 1.7, v[::-1].copy())), {})],
+        "dual_quaternion_transform": [((_dual(q, v), v), {})],
+        "to_warp_transform": [((q, v), {})],
+        "from_warp_transform": [((np.concatenate([v, q[:, 1:], q[:, :1]], -1),), {})],
     }
+
+
+def _poses(m, t):
+    """4x4 rigid transforms [[R, t], [0, 0, 0, 1]]."""
+    out = np.zeros(m.shape[:-2] + (4, 4), dtype=m.dtype)
+    out[..., :3, :3], out[..., :3, 3], out[..., 3, 3] = m, t, 1
+    return out
+
+
+def _dual(q, t):
+    """Dual quaternions (q, 1/2 (0, t) q), from quatbatch's own tested conversion."""
+    return qbn.to_dual_quaternion(q, t)
 
 
 def _to_torch(x):
