@@ -67,56 +67,86 @@ def horn_matrix(m: Any):
 
 
 @wp.func
-def power_step(a: Any, q: Any):
-    return normalize(a @ q)
+def select4(condition: bool, a: Any, b: Any):
+    """``a if condition else b`` for 4-vectors, one scalar select per component: Warp's vector
+    ``wp.where`` compiles to a branch, which keeps a CPU loop from vectorising."""
+    return wp.vector(
+        wp.where(condition, a[0], b[0]), wp.where(condition, a[1], b[1]),
+        wp.where(condition, a[2], b[2]), wp.where(condition, a[3], b[3]),
+    )  # fmt: skip
+
+
+@wp.func
+def cofactors(x: Any):
+    """The cofactor matrix C of a 3x3 x: x C^T = det(x) I, so x^-T = C / det(x)."""
+    return wp.matrix(
+        x[1, 1] * x[2, 2] - x[1, 2] * x[2, 1], x[1, 2] * x[2, 0] - x[1, 0] * x[2, 2], x[1, 0] * x[2, 1] - x[1, 1] * x[2, 0],
+        x[0, 2] * x[2, 1] - x[0, 1] * x[2, 2], x[0, 0] * x[2, 2] - x[0, 2] * x[2, 0], x[0, 1] * x[2, 0] - x[0, 0] * x[2, 1],
+        x[0, 1] * x[1, 2] - x[0, 2] * x[1, 1], x[0, 2] * x[1, 0] - x[0, 0] * x[1, 2], x[0, 0] * x[1, 1] - x[0, 1] * x[1, 0],
+        shape=(3, 3),
+    )  # fmt: skip
+
+
+@wp.func
+def inverse_transpose(x: Any):
+    """x^-T = C / det(x), C the cofactor matrix."""
+    c = cofactors(x)
+    return c * (type(x[0, 0])(1.0) / (x[0, 0] * c[0, 0] + x[0, 1] * c[0, 1] + x[0, 2] * c[0, 2]))
+
+
+@wp.func
+def scaled_newton_step(x: Any):
+    """One step of Higham's Newton iteration for the polar factor, X <- (z X + X^-T / z) / 2
+    with the Frobenius scaling z^2 = t = ||X^-1|| / ||X||, written (t X + X^-T) / (2 sqrt t)."""
+    inv_t = inverse_transpose(x)
+    t = wp.sqrt(wp.ddot(inv_t, inv_t) / wp.ddot(x, x))
+    return (t * x + inv_t) * (type(t)(0.5) / wp.sqrt(t))
+
+
+@wp.func
+def newton_step(x: Any):
+    """The same step unscaled, X <- (X + X^-T) / 2: once the scale is 1, it needs no roots."""
+    return type(x[0, 0])(0.5) * (x + inverse_transpose(x))
+
+
+@wp.func
+def polar_rotation(m: Any):
+    """The orthogonal polar factor U V^T of a 3x3 m with det m > 0 (the rotation nearest m in the
+    Frobenius norm), by Higham's Newton iteration with the Frobenius scaling for three steps (it
+    shrinks the condition quickly) and without for three more (the scale is 1 by then). It
+    converges quadratically whatever the condition of m: the six steps reach rounding on
+    float64 Gaussian matrices (measured over 2e5), and a rotation matrix is a fixed point. No
+    branch, so a CPU loop of it vectorises; the scaling costs the square roots and a division,
+    which is why the last steps go without it."""
+    x = scaled_newton_step(scaled_newton_step(scaled_newton_step(m)))
+    return newton_step(newton_step(newton_step(x)))
 
 
 @wp.func
 def from_matrix(m: Any):
     """The unit quaternion (w >= 0) of the rotation nearest M: the polar factor of M (SciPy's
-    from_matrix), so a scaled or slightly skewed rotation matrix gives its rotation exactly
+    from_matrix), so a scaled or skewed rotation matrix gives its rotation exactly
     (from_matrix(2 R) is R). NaN where det M <= 0 (a reflection, or singular) or M is not finite.
 
-    The quaternion is the top eigenvector of A = N(M') + I, with M' = M scaled to the Frobenius
-    norm of a rotation (N: ``horn_matrix``): for a rotation matrix A = 4 q q^T, so Shepperd's
-    method (the column of A with the largest diagonal, normalised, robust at every angle) is
-    exact, and power steps q <- A q / ||A q|| remove the error of a non-orthogonal M. Near an
-    orthogonal M the error shrinks by ||M'^T M' - I|| per step, so two steps reach rounding below
-    a cube-root-of-eps deviation; beyond it A is squared eight times first (A^256 q), accurate
-    unless M is near rank one, where the nearest rotation is ill-conditioned anyway."""
-    s = length(wp.vector(m[0, 0], m[0, 1], m[0, 2], m[1, 0], m[1, 1], m[1, 2], m[2, 0], m[2, 1], m[2, 2]))
-    mn = m * (type(s)(1.7320508075688772) / s)
-    det = wp.determinant(mn)
-    if not (det > type(det)(0.0)):  # also NaN and infinite entries (NaN compares false)
-        return nan_quaternion(s)
-    a = horn_matrix(mn) + wp.identity(n=4, dtype=type(s))
-    if a[0, 0] >= a[1, 1] and a[0, 0] >= a[2, 2] and a[0, 0] >= a[3, 3]:
-        q = wp.vector(a[0, 0], a[1, 0], a[2, 0], a[3, 0])
-    elif a[1, 1] >= a[2, 2] and a[1, 1] >= a[3, 3]:
-        q = wp.vector(a[0, 1], a[1, 1], a[2, 1], a[3, 1])
-    elif a[2, 2] >= a[3, 3]:
-        q = wp.vector(a[0, 2], a[1, 2], a[2, 2], a[3, 2])
-    else:
-        q = wp.vector(a[0, 3], a[1, 3], a[2, 3], a[3, 3])
+    ``polar_rotation`` gives the rotation R; its quaternion is Shepperd's (the column of
+    N(R) + I = 4 q q^T with the largest diagonal, normalised: robust at every angle; N is
+    ``horn_matrix``), taken with selects rather than branches, so a CPU loop vectorises (Warp's
+    vector ``wp.where`` is a branch: ``select4``). That quaternion is also the top eigenvector of
+    N(M), which is what ``from_matrix_vjp`` differentiates."""
+    r = polar_rotation(m)
+    a = horn_matrix(r) + wp.identity(n=4, dtype=type(m[0, 0]))
+    q = wp.vector(a[0, 0], a[1, 0], a[2, 0], a[3, 0])
+    best = a[0, 0]
+    q = select4(a[1, 1] > best, wp.vector(a[0, 1], a[1, 1], a[2, 1], a[3, 1]), q)
+    best = wp.max(best, a[1, 1])
+    q = select4(a[2, 2] > best, wp.vector(a[0, 2], a[1, 2], a[2, 2], a[3, 2]), q)
+    best = wp.max(best, a[2, 2])
+    q = select4(a[3, 3] > best, wp.vector(a[0, 3], a[1, 3], a[2, 3], a[3, 3]), q)
     q = normalize(q)
-    gram = wp.transpose(mn) @ mn - wp.identity(n=3, dtype=type(s))
-    deviation = length(wp.vector(gram[0, 0], gram[0, 1], gram[0, 2], gram[1, 1], gram[1, 2], gram[2, 2]))
-    # the cube root of the type's rounding unit (two power steps then reach rounding): float32,
-    # where 1 + 1e-10 rounds to 1, or float64
-    tolerance = type(s)(6e-6)
-    if type(s)(1.0) + type(s)(1e-10) == type(s)(1.0):
-        tolerance = type(s)(5e-3)
-    if deviation > tolerance:
-        b = a
-        squarings = 8  # a variable bound: a loop, not eight unrolled copies of it
-        for _k in range(squarings):
-            b = b @ b
-            b = b / wp.trace(b)
-        q = normalize(b @ q)
-    q = power_step(a, power_step(a, q))
-    if q[0] < type(s)(0.0):
-        q = -q
-    return q
+    one = type(best)(1.0)
+    sign = wp.where(q[0] < type(best)(0.0), -one, one)
+    det = wp.determinant(m)
+    return q * (sign * wp.where(det > type(det)(0.0), one, type(best)(wp.nan)))  # NaN compares false
 
 
 @wp.func

@@ -97,13 +97,11 @@ def norm_squared_vjp(q: Any, g: Any):
 def length(v: Any):
     """||v|| for any Warp vector, without under- or overflow: the largest component is factored
     out before squaring, so a quaternion of length 1e-160 (or 1e200) still has its length.
-    0 for the zero vector."""
+    0 for the zero vector (then s = 0 too)."""
     m = wp.max(wp.abs(v))
-    zero = type(m)(0.0)
-    if m > zero:
-        s = v * (type(m)(1.0) / m)
-        return m * wp.sqrt(wp.dot(s, s))
-    return zero
+    one = type(m)(1.0)
+    s = v * (one / wp.where(m > type(m)(0.0), m, one))  # no branch: the CPU loop stays SIMD
+    return m * wp.sqrt(wp.dot(s, s))
 
 
 @wp.func
