@@ -138,11 +138,13 @@ def test_large_batch_uses_threads_and_matches_single_thread(rng, monkeypatch):
         ran_on.clear()
         qb.set_num_threads(4)
         four = [qb.rotate(q, v, method=m) for m in METHODS]
-        threads_four = set(ran_on)
+        launches_four, threads_four = list(ran_on), set(ran_on)
     finally:
         qb.set_num_threads(None)
     assert threads_one == {threading.get_ident()}  # one thread: the caller's
-    assert len(threads_four) == 4 and threading.get_ident() in threads_four  # the caller and 3 more
+    # four slices per call, run by the caller and pool workers (an idle worker may take two)
+    assert len(launches_four) == 4 * len(METHODS)
+    assert threading.get_ident() in threads_four and len(threads_four) >= 2
     assert qb.get_num_threads() == torch.get_num_threads()
     for a, b in zip(one, four):
         torch.testing.assert_close(a, b, rtol=0, atol=0)  # disjoint slices: bitwise equal
