@@ -10,7 +10,7 @@ from typing import Any
 
 import warp as wp
 
-from .quaternion import length, nan_quaternion, norm, normalize, quaternion, vector_part
+from .quaternion import length, norm, normalize, quaternion, vector_part
 
 
 @wp.func

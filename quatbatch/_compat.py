@@ -67,7 +67,7 @@ def _has_ctype() -> bool:
 
 
 @wp.kernel(enable_backward=False)
-def _probe(x: wp.array(dtype=float), value: float):
+def _probe(x: wp.array(dtype=float), value: float):  # type: ignore[valid-type]
     x[wp.tid()] = value
 
 

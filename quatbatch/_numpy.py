@@ -142,10 +142,10 @@ def run(op: Op, args: Sequence, out=None):
     tuple for several outputs)."""
     args = validate(op, args)
     entry = _entry(op, args)
-    if type(entry) is _plan.Plan:  # copies first (see Plan.prepare), then the plan of the copies
+    if isinstance(entry, _plan.Plan):  # copies first (see Plan.prepare), then the plan of the copies
         args = _prepared(args, entry, op.input_kinds)
         entry = _entry(op, args)
-    if type(entry) is _plan.Plan:
+    if isinstance(entry, _plan.Plan):
         raise AssertionError(f"{op.name}: the copies still need copying")  # cannot happen
     plan = entry.plan
     if out is None:

@@ -91,7 +91,14 @@ class Op:
         if self.vjp is None:
             return None
         grads = tuple((f"grad{j}", k) for j, k in enumerate(self.outputs))
-        return Op(f"{self.name}_vjp", self.inputs + grads, self.input_kinds, self.vjp, self.half, self.public_name)
+        return Op(
+            f"{self.name}_vjp",
+            self.inputs + grads,
+            self.input_kinds,
+            self.vjp,
+            half=self.half,
+            function=self.public_name,
+        )
 
     def __repr__(self) -> str:
         return f"Op({self.name})"

@@ -85,7 +85,7 @@ def bind(front: Any, module: str, words: dict[str, str]) -> dict[str, Callable]:
 
         f = make()
         sig = inspect.signature(template)
-        f.__signature__ = sig.replace(parameters=list(sig.parameters.values())[1:])  # type: ignore[attr-defined]
+        f.__signature__ = sig.replace(parameters=list(sig.parameters.values())[1:])
         doc = template.__doc__ or ""
         for key, word in words.items():
             doc = doc.replace("{" + key + "}", word)

@@ -156,7 +156,7 @@ _MAX_PLANS = 4096
 
 def _prepared(args, plan: _plan.Plan, kinds) -> list[torch.Tensor]:
     out = []
-    for a, how, kind in zip(args, plan.prepare, kinds):
+    for a, how, kind in zip(args, plan.prepare or (), kinds):
         if how == "contiguous":
             a = a.contiguous()
         elif how == "expand":
@@ -220,7 +220,7 @@ def _empty_outputs(op: Op, plan: _plan.Plan, like: torch.Tensor, stores=None) ->
 def direct(op: Op, args: Sequence[torch.Tensor], outs: list | None = None, stores=None) -> list[torch.Tensor]:
     """Run ``op`` on validated tensors, into ``outs`` (validated by the caller) or new tensors."""
     entry = _entry(op, args, stores)
-    if type(entry) is _plan.Plan:  # copies first (see Plan.prepare), then the plan of the copies
+    if isinstance(entry, _plan.Plan):  # copies first (see Plan.prepare), then the plan of the copies
         return direct(op, _prepared(args, entry, op.input_kinds), outs, stores)
     a0 = args[0]
     plan = entry.plan
@@ -261,7 +261,7 @@ def vjp_rows(op: Op, args, grads, needs) -> list[torch.Tensor | None]:
     adj = [torch.zeros(batch + k.shape, dtype=args[0].dtype, device=args[0].device) for k in op.input_kinds]
     if math.prod(batch):
         entry = _entry(op, xs, adjoint=True)
-        if type(entry) is _plan.Plan:  # cannot happen: xs are contiguous and full-size
+        if isinstance(entry, _plan.Plan):  # cannot happen: xs are contiguous and full-size
             raise AssertionError(f"{op.name}: adjoint inputs not laid out contiguously")
         scratch = _empty_outputs(op, entry.plan, xs[0])  # the adjoint's forward replay writes here
         ptrs = [t.data_ptr() for t in xs + scratch + adj + gs]
@@ -602,9 +602,11 @@ def _check_disjoint(op: Op, outs, args, spans, itemsize: int) -> None:
 
 def _direct_into(op: Op, args, out):
     entry = _entry(op, args)
-    if type(entry) is _plan.Plan:
+    if isinstance(entry, _plan.Plan):
         args = _prepared(args, entry, op.input_kinds)
         entry = _entry(op, args)
+    if isinstance(entry, _plan.Plan):  # cannot happen: the copies are laid out as planned
+        raise AssertionError(f"{op.name}: the copies still need copying")
     outs = _outputs(op, out)
     _check_out(outs, entry.plan.out_shapes, args[0], args)
     _check_disjoint(op, outs, args, entry.plan.input_spans, entry.itemsize)
