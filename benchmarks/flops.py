@@ -285,9 +285,14 @@ def _max(x):  # Warp's max over a vector's components: one comparison per step
     return m
 
 
+def _where(cond, a, b):  # a select: the comparison is counted where it is made
+    return a
+
+
 _WP = _WarpStandIn(
     abs=_abs,
     max=_max,
+    where=_where,
     vector=_vector,
     matrix=_matrix,
     dot=lambda a, b: _dot(a.c, b.c),

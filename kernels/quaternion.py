@@ -100,8 +100,11 @@ def length(v: Any):
     0 for the zero vector (then s = 0 too)."""
     m = wp.max(wp.abs(v))
     one = type(m)(1.0)
-    s = v * (one / wp.where(m > type(m)(0.0), m, one))  # no branch: the CPU loop stays SIMD
-    return m * wp.sqrt(wp.dot(s, s))
+    positive = m > type(m)(0.0)
+    # selects, not a branch, so a CPU loop stays SIMD; both finite at v = 0, where the root's
+    # infinite slope would make a NaN gradient (0 times infinity) of any op that uses it
+    s = v * (one / wp.where(positive, m, one))
+    return m * wp.sqrt(wp.where(positive, wp.dot(s, s), one))
 
 
 @wp.func
