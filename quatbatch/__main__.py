@@ -1,7 +1,5 @@
 """``python -m quatbatch``: the same as the ``quatbatch`` command."""
 
-import sys
+from .cli import console
 
-from .cli import main
-
-sys.exit(main())
+console()

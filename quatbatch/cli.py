@@ -1,18 +1,30 @@
-"""The ``quatbatch`` command: rotate the points of a PLY or ``.npy`` file, streamed and atomic.
+"""The ``quatbatch`` command: rotate the points of PLY, ``.npy``, LAS and LAZ files, streamed and atomic.
 
-    quatbatch rotate IN OUT (--quat W,X,Y,Z | --axis-angle X,Y,Z,ANGLE | --euler-zxz PHI,THETA,PSI)
+    quatbatch rotate IN OUT          ROTATION [options]
+    quatbatch rotate IN --in-place   ROTATION [options]
+    quatbatch rotate IN... --out-dir DIR ROTATION [options]
 
-The file is read and rotated ``--chunk-size`` points at a time, so memory stays bounded whatever
-its size. OUT is written to a temporary file beside it and renamed over it only once complete: a
-failure, Ctrl-C, SIGTERM or any other catchable signal that would end the process leaves OUT as it
-was (absent, or its old contents) and IN untouched. IN must be a regular file, OUT (links
-followed) a regular file or a new name.
+    ROTATION: --quat W,X,Y,Z | --axis-angle X,Y,Z,ANGLE | --euler-zxz PHI,THETA,PSI
+
+Each file is read and rotated ``--chunk-size`` points at a time, so memory stays bounded whatever
+its size. Each output is written to a temporary file beside it and renamed over it only once
+complete: a failure, Ctrl-C, SIGTERM or any other catchable signal that would end the process
+leaves it as it was (absent, or its old contents) and its input untouched. Inputs must be regular
+files, outputs (links followed) regular files or new names. With several inputs (``--out-dir``),
+each one that fails is reported and leaves no output; the others still finish.
 Errors are one line on stderr and a nonzero exit status: 2 for bad arguments, 1 for unreadable or
-unsupported input and failed output, 128 + N when stopped by signal N.
+unsupported input and failed output (with several inputs: any of them), 128 + N when stopped by
+signal N.
 
 The rotation follows the library's convention: quaternions are scalar first ``(w, x, y, z)``,
 rotation is active on column vectors, ``--frame`` applies the coordinate-frame rotation
 ``q^-1 v q`` instead of ``q v q^-1``.
+
+Start-up: the rotation runs on ``quatbatch.numpy`` (Warp kernels on numpy arrays), so a CPU run
+never imports torch; ``--device cuda`` does. This module imports only the standard library at the
+top; :func:`main` imports numpy, Warp and the file formats once its signal handling is in place,
+so that a Ctrl-C in that half second ends with one line too. (The console script's entry point is
+:func:`main` itself.)
 """
 
 from __future__ import annotations
@@ -28,18 +40,21 @@ import tempfile
 import threading
 import time
 from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING, Any, NoReturn
 
-import numpy as np
-import torch
-from tqdm import tqdm
+import quatbatch  # its torch API loads lazily: importing the package costs nothing
 
-import quatbatch as qb
+if TYPE_CHECKING:
+    import numpy as np
 
-from . import io as qio
+    from . import io as qio
+    from . import numpy as qbn
+else:  # set by _import_libraries(), called by main()
+    np = qbn = qio = None
 
-METHODS = ("sandwich", "rodrigues", "matrix")
-DTYPES = {"float32": torch.float32, "float64": torch.float64}
+DTYPES = ("float32", "float64")
 DEFAULT_CHUNK_SIZE = 1_000_000
 
 EXAMPLES = """\
@@ -47,11 +62,15 @@ examples:
   quatbatch rotate bunny.ply turned.ply --axis-angle 0,0,1,90 --degrees
   quatbatch rotate scan.ply scan.ply --in-place --euler-zxz 0.1,0.2,0.3
   quatbatch rotate points.npy out.npy --quat=-0.5,0.5,0.5,0.5 --frame --dtype float32
+  quatbatch rotate tiles/*.laz --out-dir turned/ --axis-angle 0,0,1,-12.5 --degrees
 
 Quaternions are scalar first (w, x, y, z); any nonzero length stands for the rotation of q/|q|.
 The rotation is active (q v q^-1); --frame expresses the points in the rotated frame (q^-1 v q).
 PLY: x, y, z and, when present, nx, ny, nz rotate; every other byte (header, comments, faces,
-colours, other properties) is copied unchanged. .npy: an array of shape (..., 3).
+colours, other properties) is copied unchanged. .npy: an array of shape (..., 3). LAS/LAZ: X, Y, Z
+rotate in world coordinates (scale and offset applied); every other field, the VLRs and EVLRs are
+copied; the header's bounds are updated, its scales and offsets kept unless the rotated points
+would not fit them.
 """
 
 
@@ -73,6 +92,8 @@ class _Signalled(BaseException):
     def __init__(self, signum: int) -> None:
         super().__init__(signum)
         self.signum = signum
+        #: what the message says after "stopped by SIGNAL"
+        self.tail = "; nothing was written"
 
 
 class _Parser(argparse.ArgumentParser):
@@ -80,6 +101,19 @@ class _Parser(argparse.ArgumentParser):
 
     def error(self, message: str):
         raise UsageError(message, self.prog)
+
+
+def _import_libraries() -> None:
+    """numpy, ``quatbatch.numpy`` (and so Warp) and ``quatbatch.io``, as globals of this module:
+    about half a second, most of it Warp's import. Never torch; tqdm only for a progress bar."""
+    global np, qbn, qio
+    if qio is None:
+        import numpy
+
+        from . import io
+        from . import numpy as front
+
+        np, qbn, qio = numpy, front, io
 
 
 def _numbers(count: int, spelled: str):
@@ -108,25 +142,41 @@ def _positive_int(text: str) -> int:
     return value
 
 
+USAGE = (
+    "quatbatch rotate (IN OUT | IN --in-place | IN... --out-dir DIR)\n"
+    "                 (--quat W,X,Y,Z | --axis-angle X,Y,Z,ANGLE | --euler-zxz PHI,THETA,PSI) [options]"
+)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``quatbatch`` command.
 
     Returns:
         An ``argparse.ArgumentParser`` whose ``error`` raises :class:`UsageError`.
     """
+    from ._rotation import DEFAULT_METHOD, METHODS  # the library's own: Warp is imported by then
+
     parser = _Parser(prog="quatbatch", description="Batched quaternion rotation of point files.", allow_abbrev=False)
-    parser.add_argument("--version", action="version", version=f"quatbatch {qb.__version__}")
+    parser.add_argument("--version", action="version", version=f"quatbatch {quatbatch.__version__}")
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     p = commands.add_parser(
         "rotate",
-        help="rotate the points of a PLY or .npy file",
-        description="Rotate the points (and normals) of a PLY or .npy file, chunk by chunk, into OUT.",
+        help="rotate the points of PLY, .npy, LAS or LAZ files",
+        description="Rotate the points (and normals) of point files, chunk by chunk: IN into OUT, IN into "
+        "itself, or each IN into DIR under its own name.",
+        usage=USAGE,
         epilog=EXAMPLES,
         formatter_class=argparse.RawDescriptionHelpFormatter,
         allow_abbrev=False,
     )
-    p.add_argument("input", metavar="IN", type=Path, help="a .ply (binary or ASCII) or .npy file")
-    p.add_argument("output", metavar="OUT", type=Path, nargs="?", help="where to write; the same type as IN")
+    p.add_argument(
+        "paths",
+        metavar="IN [OUT]",
+        type=Path,
+        nargs="+",
+        help="a .ply (binary or ASCII), .npy, .las or .laz file, and where to write it (the same type); "
+        "with --out-dir, every path is an input",
+    )
 
     rotation = p.add_argument_group("rotation (exactly one)")
     which = rotation.add_mutually_exclusive_group(required=True)
@@ -150,12 +200,17 @@ def build_parser() -> argparse.ArgumentParser:
 
     compute = p.add_argument_group("computation")
     compute.add_argument(
-        "--method", choices=METHODS, default=qb.DEFAULT_METHOD, help=f"rotation form (default: {qb.DEFAULT_METHOD})"
+        "--method", choices=METHODS, default=DEFAULT_METHOD, help=f"rotation form (default: {DEFAULT_METHOD})"
     )
-    compute.add_argument("--device", choices=("cpu", "cuda"), default="cpu", help="where to rotate (default: cpu)")
+    compute.add_argument(
+        "--device",
+        choices=("cpu", "cuda"),
+        default="cpu",
+        help="where to rotate (default: cpu; cuda imports torch)",
+    )
     compute.add_argument(
         "--dtype",
-        choices=tuple(DTYPES),
+        choices=DTYPES,
         default="float64",
         help="compute precision (default: float64, so each stored value is rounded once; float32 is "
         "faster); the output keeps the file's types",
@@ -167,10 +222,19 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="N",
         help=f"points per chunk, which bounds memory (default: {DEFAULT_CHUNK_SIZE:,})",
     )
-    compute.add_argument("--threads", type=_positive_int, metavar="N", help="CPU threads (default: torch's count)")
+    compute.add_argument(
+        "--threads", type=_positive_int, metavar="N", help="CPU threads (default: the CPUs this process may use)"
+    )
 
     output = p.add_argument_group("output")
-    output.add_argument("--in-place", action="store_true", help="replace IN itself (OUT omitted, or OUT is IN)")
+    where = output.add_mutually_exclusive_group()
+    where.add_argument("--in-place", action="store_true", help="replace IN itself (OUT omitted, or OUT is IN)")
+    where.add_argument(
+        "--out-dir",
+        type=Path,
+        metavar="DIR",
+        help="write each IN to DIR under its own name (DIR is created if its parent exists)",
+    )
     output.add_argument("--quiet", "-q", action="store_true", help="no progress bar and no summary line")
     return parser
 
@@ -211,7 +275,7 @@ def _check_rotation(args: argparse.Namespace) -> None:
             raise UsageError("argument --axis-angle: the axis 0,0,0 has no direction")
 
 
-def _quaternion(args: argparse.Namespace) -> torch.Tensor:
+def _quaternion(args: argparse.Namespace) -> np.ndarray:
     """The one rotation the options describe, as a float64 unit quaternion ``(w, x, y, z)``.
 
     Vectors are scaled by their largest component first: ``|q|^2`` overflows from about 1e154
@@ -220,18 +284,18 @@ def _quaternion(args: argparse.Namespace) -> torch.Tensor:
     """
     to_radians = math.radians if args.degrees else float
     if args.quat is not None:
-        q = torch.tensor(args.quat, dtype=torch.float64)
-        q = q / q.abs().max()
+        q = np.array(args.quat, dtype=np.float64)
+        q = q / np.abs(q).max()
     elif args.axis_angle is not None:
         *axis, angle = args.axis_angle
-        axis = torch.tensor(axis, dtype=torch.float64)
-        if bool(axis.any()):  # a zero axis is allowed with a zero angle: the identity
-            axis = axis / axis.abs().max()
-        q = qb.from_axis_angle(axis, to_radians(angle))
+        axis = np.array(axis, dtype=np.float64)
+        if axis.any():  # a zero axis is allowed with a zero angle: the identity
+            axis = axis / np.abs(axis).max()
+        q = qbn.from_axis_angle(axis, to_radians(angle))
     else:
         phi, theta, psi = (to_radians(a) for a in args.euler_zxz)
-        q = qb.from_euler_zxz(torch.tensor(phi, dtype=torch.float64), theta, psi)
-    return qb.normalize(q)
+        q = qbn.from_euler_zxz(np.array(phi, dtype=np.float64), theta, psi)
+    return qbn.normalize(q)
 
 
 #: the line Warp's native library prints at initialisation on machines without a GPU driver
@@ -250,7 +314,7 @@ def _start_warp_quietly() -> None:
         saved = os.dup(2)
         os.dup2(captured.fileno(), 2)
         try:
-            qb.normalize(torch.ones(4, dtype=torch.float64))
+            qbn.normalize(np.ones(4, dtype=np.float64))
         finally:
             os.dup2(saved, 2)
             os.close(saved)
@@ -261,11 +325,13 @@ def _start_warp_quietly() -> None:
             _say(line)
 
 
-def _device(name: str) -> torch.device:
-    if name == "cuda" and not torch.cuda.is_available():
+def _check_cuda() -> None:
+    """``--device cuda``: import torch (only then) and check that it has a CUDA device."""
+    import torch
+
+    if not torch.cuda.is_available():
         why = "this torch is a CPU-only build" if torch.version.cuda is None else "no CUDA device is visible"
         raise CliError(f"--device cuda: CUDA is not available ({why}, torch {torch.__version__})")
-    return torch.device(name)
 
 
 def _same_file(a: Path, b: Path) -> bool:
@@ -275,6 +341,92 @@ def _same_file(a: Path, b: Path) -> bool:
         return os.path.samefile(a, b)  # hard links: other names, one inode
     except OSError:
         return False
+
+
+#: points rotated per kernel launch on the CPU: a float64 block of them (1.5 MB) stays in the
+#: core's cache between the conversion in, the rotation and the conversion out
+CPU_BLOCK = 65_536
+
+
+def _transform(q: np.ndarray, args: argparse.Namespace):
+    """``(n, 3)`` numpy points to rotated numpy points of their own dtype, computed in ``--dtype``
+    on ``--device`` (see :data:`quatbatch.io.Transform`).
+
+    On the CPU through ``quatbatch.numpy``, in place: in ``CPU_BLOCK`` points at a time, through
+    one small buffer of the compute dtype where the points' dtype is another. On CUDA through the
+    torch API, whose results equal quatbatch.numpy's bit for bit.
+    """
+    # float64 by default even for float32 files: the result is then the float64 rotation rounded
+    # once to the stored type (a quarter turn about z leaves z bit for bit), where float32
+    # arithmetic is off by an ulp or two. It costs little beside reading and writing the file.
+    dtype = np.dtype(args.dtype)
+    if args.device == "cuda":
+        import torch
+
+        import quatbatch as qb
+
+        rotate_t = qb.rotate_frame if args.frame else qb.rotate
+        q_cuda = torch.from_numpy(q).to("cuda", getattr(torch, args.dtype))
+
+        def on_cuda(v: np.ndarray) -> np.ndarray:
+            points = torch.from_numpy(np.ascontiguousarray(v)).to("cuda", q_cuda.dtype)
+            return rotate_t(q_cuda, points, method=args.method).cpu().numpy().astype(v.dtype, copy=False)
+
+        return on_cuda
+
+    rotate = qbn.rotate_frame if args.frame else qbn.rotate
+    q_compute = q.astype(dtype)
+    scratch = np.empty((CPU_BLOCK, 3), dtype)
+
+    def on_cpu(v: np.ndarray) -> np.ndarray:
+        if v.dtype == dtype and v.flags.c_contiguous and v.flags.writeable:
+            return rotate(q_compute, v, method=args.method, out=v)
+        for start in range(0, len(v), CPU_BLOCK):
+            block = v[start : start + CPU_BLOCK]
+            b = scratch[: len(block)]
+            np.copyto(b, block)
+            rotate(q_compute, b, method=args.method, out=b)
+            np.copyto(block, b, casting="same_kind")  # the one rounding to v's dtype
+        return v
+
+    return on_cpu
+
+
+# -------------------------------------------------------------------------------------------
+# Inputs and outputs
+# -------------------------------------------------------------------------------------------
+
+
+@dataclass
+class _Job:
+    """One input file and where it goes."""
+
+    input: Path
+    #: the output as the user named it (for messages)
+    output: Path
+    #: the file that writing it replaces (links followed), once checked
+    target: Path | None = None
+    #: its ``quatbatch.io.PointFile``, once its header has been read
+    source: Any = None
+
+
+def _open(path: Path):
+    """The input's header read and checked (``quatbatch.io.open_points``), or a CliError."""
+    try:
+        return qio.open_points(path)
+    except qio.InputError as e:
+        raise CliError(str(e)) from None
+    except OSError as e:
+        raise CliError(f"cannot read {path}: {e.strerror or e}") from None
+
+
+def _target(out: Path) -> Path:
+    try:
+        return qio.output_target(out)  # a regular file or none; a link's target
+    except qio.OutputError as e:
+        raise CliError(str(e)) from None
+    except OSError as e:
+        raise CliError(f"cannot write {out}: {e.strerror or e}") from None
 
 
 def _output_path(args: argparse.Namespace) -> Path:
@@ -290,28 +442,171 @@ def _output_path(args: argparse.Namespace) -> Path:
         raise UsageError(f"OUT {out} is IN {inp}; pass --in-place to rewrite it")
     if out.suffix.lower() != inp.suffix.lower():
         raise UsageError(f"OUT {out} must be a {inp.suffix} file like IN; quatbatch does not convert formats")
+    return _target(out)
+
+
+def _out_dir_jobs(args: argparse.Namespace) -> list[_Job]:
+    """``IN... --out-dir DIR``: each IN to DIR under its own name, refused where two inputs would
+    meet in one output or an output would replace an input."""
+    jobs: list[_Job] = []
+    by_name: dict[str, Path] = {}
+    for inp in args.paths:
+        out = args.out_dir / inp.name
+        if inp.name in by_name:
+            raise UsageError(f"argument --out-dir: {by_name[inp.name]} and {inp} would both be written to {out}")
+        by_name[inp.name] = inp
+        jobs.append(_Job(inp, out))
+    for job in jobs:
+        for inp in args.paths:
+            if _same_file(inp, job.output):
+                raise UsageError(f"argument --out-dir: {job.output} would replace IN {inp}; choose another directory")
+    return jobs
+
+
+def _make_out_dir(path: Path) -> None:
+    """DIR as a directory: there already (links followed), or made now (its parent must exist)."""
+    if os.path.isdir(path):
+        return
     try:
-        return qio.output_target(out)  # a regular file or none; a link's target
-    except qio.OutputError as e:
-        raise CliError(str(e)) from None
+        os.mkdir(path)
+    except FileExistsError:
+        if not os.path.isdir(path):
+            raise CliError(f"cannot write to {path}: it exists and is not a directory") from None
     except OSError as e:
-        raise CliError(f"cannot write {out}: {e.strerror or e}") from None
+        raise CliError(f"cannot create {path}: {e.strerror or e}") from None
 
 
-def _transform(q: torch.Tensor, args: argparse.Namespace, device: torch.device) -> qio.Transform:
-    """``(n, 3)`` numpy points to rotated numpy points, computed on ``device`` in ``--dtype``."""
-    rotate = qb.rotate_frame if args.frame else qb.rotate
-    # float64 by default even for float32 files: the result is then the float64 rotation rounded
-    # once to the stored type (a quarter turn about z leaves z bit for bit), where float32
-    # arithmetic is off by an ulp or two. It costs little beside reading and writing the file.
-    dtype = DTYPES[args.dtype]
-    q_compute = q.to(device, dtype)
+def _write(job: _Job, transform, chunk_size: int, on_chunk, several: bool) -> None:
+    """Stream one file into its output, atomically; a CliError names what failed."""
+    try:
+        with qio.atomic_output(job.target) as dst:
+            job.source.stream(dst, transform, chunk_size, on_chunk)
+    except qio.InputError as e:
+        raise CliError(f"{e}; {job.output} left unchanged") from None
+    except qio.OutputError as e:
+        raise CliError(f"{e}; {job.output} left unchanged" if several else f"{e}; nothing was written") from None
+    except OSError as e:
+        raise CliError(f"cannot write {job.output}: {e.strerror or e}") from None
 
-    def transform(v: np.ndarray) -> np.ndarray:
-        points = torch.from_numpy(v).to(device, dtype)
-        return rotate(q_compute, points, method=args.method).cpu().numpy()
 
-    return transform
+def _prepare(args: argparse.Namespace):
+    """Warp started, the rotation built, the threads set: the transform of every chunk."""
+    _start_warp_quietly()
+    q = _quaternion(args)
+    if args.threads is not None:
+        qbn.set_num_threads(args.threads)
+    return _transform(q, args)
+
+
+class _NoBar:
+    """What a progress bar is asked to do, where none is shown (``--quiet``, or no terminal)."""
+
+    def __enter__(self) -> _NoBar:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        pass
+
+    def update(self, n: int) -> None:
+        pass
+
+    def set_description_str(self, desc: str, refresh: bool = True) -> None:
+        pass
+
+
+def _bar(args: argparse.Namespace, total: int, desc: str):
+    """A tqdm bar on stderr, shown only on a terminal (as tqdm's ``disable=None`` would: tqdm is
+    not even imported otherwise) and only for runs over a second (``delay``)."""
+    if args.quiet or not sys.stderr.isatty():
+        return _NoBar()
+    from tqdm import tqdm
+
+    return tqdm(total=total, unit="pt", unit_scale=True, desc=desc, file=sys.stderr, delay=1.0, leave=False)
+
+
+def _rotate_command(args: argparse.Namespace) -> int:
+    # cheap checks first: bad values, files and paths are reported before any Warp work
+    _check_rotation(args)
+    if args.out_dir is not None:
+        return _rotate_into_dir(args)
+    if len(args.paths) > 2:
+        raise UsageError(f"{len(args.paths)} paths: IN OUT for one file; several inputs need --out-dir DIR")
+    args.input, args.output = args.paths[0], args.paths[1] if len(args.paths) == 2 else None
+    job = _Job(args.input, args.output or args.input)
+    job.source = _open(args.input)
+    job.target = _output_path(args)
+    if args.device == "cuda":
+        _check_cuda()
+    transform = _prepare(args)
+
+    began = time.perf_counter()
+    with _bar(args, job.source.count, args.input.name) as bar:
+        _write(job, transform, args.chunk_size, bar.update, several=False)
+    if not args.quiet:
+        elapsed = time.perf_counter() - began
+        _say(
+            f"quatbatch: rotated {job.source.count:,} points ({'; '.join(job.source.rotated)}) "
+            f"from {args.input} into {job.output} in {elapsed:.2f} s"
+        )
+    return 0
+
+
+def _rotate_into_dir(args: argparse.Namespace) -> int:
+    """Several inputs: each that fails is reported on its own line and leaves no output; the
+    others go on. One progress bar over all the points; exit status 1 if any file failed."""
+    jobs = _out_dir_jobs(args)
+    _make_out_dir(args.out_dir)
+    if args.device == "cuda":
+        _check_cuda()
+    failed: list[_Job] = []
+
+    def fail(job: _Job, message: str) -> None:
+        failed.append(job)
+        _say(f"quatbatch: error: {message}")
+
+    ready = []
+    for job in jobs:
+        try:
+            job.source = _open(job.input)
+            job.target = _target(job.output)
+        except CliError as e:
+            fail(job, str(e))
+            continue
+        ready.append(job)
+    transform = _prepare(args) if ready else None
+
+    began = time.perf_counter()
+    points = finished = 0
+    with _bar(args, sum(j.source.count for j in ready), "") as bar:
+        for job in ready:
+            bar.set_description_str(job.input.name, refresh=False)
+            try:
+                _write(job, transform, args.chunk_size, bar.update, several=True)
+            except CliError as e:
+                fail(job, str(e))
+                continue
+            except _Signalled as e:
+                if finished:
+                    e.tail = f"; the {finished} of {len(jobs)} files finished before it are in {args.out_dir}, nothing else was written"
+                raise
+            except Exception as e:  # a bug, or a library's own error: this file fails, the others go on
+                fail(job, f"{job.input}: unexpected {type(e).__name__}: {e}; {job.output} left unchanged")
+                continue
+            finished += 1
+            points += job.source.count
+    if not args.quiet:
+        elapsed = time.perf_counter() - began
+        files = f"{finished} of {len(jobs)} files" if failed else f"{finished} file{'s' * (finished != 1)}"
+        _say(
+            f"quatbatch: rotated {points:,} points in {files} into {args.out_dir} in {elapsed:.2f} s"
+            + (f"; {len(failed)} failed" if failed else "")
+        )
+    return 1 if failed else 0
+
+
+# -------------------------------------------------------------------------------------------
+# Signals
+# -------------------------------------------------------------------------------------------
 
 
 #: Signals whose default action does not end the process (ignore, stop, continue), and the two
@@ -356,14 +651,19 @@ def _signal_name(signum: int) -> str:
 
 
 @contextlib.contextmanager
-def _signals_as_exceptions() -> Iterator[None]:
+def _signals_as_exceptions() -> Iterator[list[int]]:
     """Turn the first of the signals that would end the process (:func:`_ending_signals`) into
     :class:`_Signalled`, so that the cleanup code runs; ignore later ones, so that a second
-    Ctrl-C cannot interrupt the cleanup the first one started. The handlers are given back after."""
-    if threading.current_thread() is not threading.main_thread():  # signal.signal needs it
-        yield
-        return
+    Ctrl-C cannot interrupt the cleanup the first one started. The handlers are given back after.
+
+    Yields:
+        The signals that came (the first only), so that one whose exception a library swallowed
+        can still be acted on.
+    """
     fired: list[int] = []
+    if threading.current_thread() is not threading.main_thread():  # signal.signal needs it
+        yield fired
+        return
 
     def handler(signum, frame):
         if not fired:
@@ -374,76 +674,47 @@ def _signals_as_exceptions() -> Iterator[None]:
     try:
         for s in _ending_signals():
             previous[s] = signal.signal(s, handler)
-        yield
+        yield fired
     finally:
         for s, h in previous.items():
             signal.signal(s, h)
 
 
 def _say(message: str) -> None:
-    print(" ".join(message.split("\n")), file=sys.stderr, flush=True)
-
-
-def _rotate_command(args: argparse.Namespace) -> int:
-    # cheap checks first: bad values, files and paths are reported before any Warp work
-    _check_rotation(args)
-    try:
-        source = qio.open_points(args.input)
-    except qio.InputError as e:
-        raise CliError(str(e)) from None
-    except OSError as e:
-        raise CliError(f"cannot read {args.input}: {e.strerror or e}") from None
-    out = _output_path(args)
-    device = _device(args.device)
-    _start_warp_quietly()
-    q = _quaternion(args)
-    if args.threads is not None:
-        qb.set_num_threads(args.threads)
-    transform = _transform(q, args, device)
-
-    began = time.perf_counter()
-    # disable=None: tqdm shows itself only on a terminal; delay: and only for runs over a second
-    with tqdm(
-        total=source.count,
-        unit="pt",
-        unit_scale=True,
-        desc=args.input.name,
-        file=sys.stderr,
-        disable=True if args.quiet else None,
-        delay=1.0,
-        leave=False,
-    ) as bar:
-        try:
-            with qio.atomic_output(out) as dst:
-                source.stream(dst, transform, args.chunk_size, bar.update)
-        except qio.InputError as e:
-            raise CliError(f"{e}; {args.output or args.input} left unchanged") from None
-        except qio.OutputError as e:
-            raise CliError(f"{e}; nothing was written") from None
-        except OSError as e:
-            raise CliError(f"cannot write {args.output or args.input}: {e.strerror or e}") from None
-    if not args.quiet:
-        elapsed = time.perf_counter() - began
-        _say(
-            f"quatbatch: rotated {source.count:,} points ({'; '.join(source.rotated)}) "
-            f"from {args.input} into {args.output or args.input} in {elapsed:.2f} s"
-        )
-    return 0
+    """One line on stderr (above the progress bar, if one is shown)."""
+    line = " ".join(message.split("\n"))
+    tqdm = sys.modules.get("tqdm")
+    if tqdm is not None and getattr(tqdm, "tqdm", None) is not None and tqdm.tqdm._instances:
+        tqdm.tqdm.write(line, file=sys.stderr)
+    else:
+        print(line, file=sys.stderr, flush=True)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the ``quatbatch`` command line.
+    """Run the ``quatbatch`` command line (the console script's entry point).
 
     Args:
         argv: the arguments after the program name (default: ``sys.argv[1:]``).
 
     Returns:
-        The exit status: 0 on success, 1 for unreadable input or failed output, 2 for bad
-        arguments, 128 + N when stopped by signal N. Errors print one line on stderr.
+        The exit status: 0 on success, 1 for unreadable input or failed output (with several
+        inputs: any of them), 2 for bad arguments, 128 + N when stopped by signal N. Errors
+        print one line on stderr.
     """
     argv = sys.argv[1:] if argv is None else list(argv)
     try:
-        with _signals_as_exceptions():
+        with _signals_as_exceptions() as fired:
+            try:
+                _import_libraries()
+            except _Signalled as e:
+                e.tail = " while starting; nothing was written"
+                raise
+            if fired:
+                # A signal came while a library imported, and the library swallowed the exception
+                # (torch's C code clears any error its import of numpy raises, say): stop anyway.
+                stopped = _Signalled(fired[0])
+                stopped.tail = " while starting; nothing was written"
+                raise stopped
             try:
                 args, extra = build_parser().parse_known_args(_join_option_values(argv))
             except SystemExit as e:  # --help and --version print and exit 0
@@ -458,7 +729,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         _say(f"quatbatch: error: {e}")
         return 1
     except _Signalled as e:
-        _say(f"quatbatch: stopped by {_signal_name(e.signum)}; nothing was written")
+        _say(f"quatbatch: stopped by {_signal_name(e.signum)}{e.tail}")
         return 128 + e.signum
     except KeyboardInterrupt:  # before the handlers are in place, or in a thread, which has none
         _say("quatbatch: stopped by SIGINT; nothing was written")
@@ -468,5 +739,21 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 1
 
 
+def console() -> NoReturn:
+    """The ``quatbatch`` console script and ``python -m quatbatch``: :func:`main`, then exit at once.
+
+    Python's finalisation after a run takes about 0.2 s more (the destructors of Warp's native
+    libraries among it), a tenth of the whole run on a large file. Every output is complete and
+    synced by then, so the process flushes stdout and stderr and ends with ``os._exit``.
+    """
+    status = main()
+    if "logging" in sys.modules:  # laspy logs through it
+        sys.modules["logging"].shutdown()
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(Exception):  # a closed pipe, say
+            stream.flush()
+    os._exit(status)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    console()

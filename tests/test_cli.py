@@ -1483,17 +1483,18 @@ def test_top_level_usage_errors(capfd):
 # -------------------------------------------------------------------------------------------
 
 
-#: ``quatbatch rotate ...`` as the console script runs it, with the import of torch (which
-#: ``import quatbatch`` starts) announced on stdout and slowed, so the test can press Ctrl-C then.
+#: ``quatbatch rotate ...`` as the console script runs it, with the import of Warp (which the
+#: command starts once its signal handling is in place) announced on stdout and slowed, so the
+#: test can press Ctrl-C then.
 SLOW_START_DRIVER = """
 import sys, time
-class SlowTorch:
+class SlowWarp:
     def find_spec(self, name, path=None, target=None):
-        if name == "torch":
-            print("importing torch", flush=True)
+        if name == "warp":
+            print("importing warp", flush=True)
             time.sleep(60)
         return None
-sys.meta_path.insert(0, SlowTorch())
+sys.meta_path.insert(0, SlowWarp())
 from importlib.metadata import entry_points
 (script,) = [e for e in entry_points(group="console_scripts") if e.name == "quatbatch"]
 sys.exit(script.load()())
@@ -1501,8 +1502,8 @@ sys.exit(script.load()())
 
 
 def test_ctrl_c_while_starting_exits_quietly_with_status_130(tmp_path, rng):
-    """Ctrl-C in the first second, while torch and Warp import, printed a 20-40 line traceback
-    (the console script imported them before any of quatbatch's code could catch it)."""
+    """Ctrl-C in the first half second, while numpy and Warp import, printed a 20-40 line
+    traceback when the console script imported them before any of quatbatch's code could catch it."""
     src = write_ply(tmp_path / "in.ply", make_vertices(rng, 5))
     proc = subprocess.Popen(
         [sys.executable, "-c", SLOW_START_DRIVER, "rotate", src, tmp_path / "out.ply", *ROT_ARGS],
@@ -1511,7 +1512,7 @@ def test_ctrl_c_while_starting_exits_quietly_with_status_130(tmp_path, rng):
         text=True,
     )
     try:
-        assert proc.stdout.readline() == "importing torch\n", proc.stderr.read()
+        assert proc.stdout.readline() == "importing warp\n", proc.stderr.read()
         proc.send_signal(signal.SIGINT)
         _, stderr = proc.communicate(timeout=30)
     finally:
@@ -1522,39 +1523,59 @@ def test_ctrl_c_while_starting_exits_quietly_with_status_130(tmp_path, rng):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["in.ply"]
 
 
+def test_sigterm_while_starting_is_caught_too(tmp_path, rng):
+    """The command's signal policy is in place before its imports: SIGTERM then is one line and 143."""
+    src = write_ply(tmp_path / "in.ply", make_vertices(rng, 5))
+    proc = subprocess.Popen(
+        [sys.executable, "-c", SLOW_START_DRIVER, "rotate", src, tmp_path / "out.ply", *ROT_ARGS],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert proc.stdout.readline() == "importing warp\n", proc.stderr.read()
+        proc.send_signal(signal.SIGTERM)
+        _, stderr = proc.communicate(timeout=30)
+    finally:
+        proc.kill()
+        proc.wait()
+    one_error_line(stderr, r"^quatbatch: stopped by SIGTERM while starting; nothing was written$")
+    assert proc.returncode == 128 + signal.SIGTERM
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["in.ply"]
+
+
 def test_ctrl_c_while_starting_in_process(monkeypatch, capfd):
-    """The same in this process: the launcher's import step interrupted."""
-    import _quatbatch_cli
+    """The same in this process: a real SIGINT while the command imports its libraries."""
 
     def interrupted():
-        raise KeyboardInterrupt
+        signal.raise_signal(signal.SIGINT)
+        time.sleep(0)  # the handler runs here at the latest
 
-    monkeypatch.setattr(_quatbatch_cli, "_import_command", interrupted)
+    monkeypatch.setattr(cli, "_import_libraries", interrupted)
     capfd.readouterr()
     try:
-        status = _quatbatch_cli.main(["rotate", "in.ply", "out.ply", *ROT_ARGS])
-    except KeyboardInterrupt:  # uncaught, it would stop the whole test session
-        pytest.fail("the KeyboardInterrupt went through the launcher")
+        status = run_cli("rotate", "in.ply", "out.ply", *ROT_ARGS)
+    except BaseException as e:  # uncaught, it would stop the whole test session
+        pytest.fail(f"{type(e).__name__} went through cli.main")
     assert status == 130
     one_error_line(capfd.readouterr().err, r"^quatbatch: stopped by SIGINT while starting; nothing was written$")
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
 
 
 def test_ctrl_c_while_starting_that_a_library_swallows(monkeypatch, capfd):
     """torch's C code imports numpy and clears whatever error that raises: a Ctrl-C at that
-    moment was lost and the command ran on (exit 0). The launcher remembers it and stops."""
-    import _quatbatch_cli
+    moment was lost and the command ran on (exit 0). The command remembers it and stops."""
 
     def import_that_swallows():
         try:
             signal.raise_signal(signal.SIGINT)
             time.sleep(0)  # the handler runs here at the latest
-        except KeyboardInterrupt:
+        except BaseException:
             pass
-        return cli
 
-    monkeypatch.setattr(_quatbatch_cli, "_import_command", import_that_swallows)
+    monkeypatch.setattr(cli, "_import_libraries", import_that_swallows)
     capfd.readouterr()
-    assert _quatbatch_cli.main(["rotate", "in.ply", "out.ply", *ROT_ARGS]) == 130
+    assert run_cli("rotate", "in.ply", "out.ply", *ROT_ARGS) == 130
     one_error_line(capfd.readouterr().err, r"^quatbatch: stopped by SIGINT while starting; nothing was written$")
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
 
@@ -1599,6 +1620,39 @@ def test_console_script_on_a_binary_ply(tmp_path, rng):
     b = plyfile.PlyData.read(str(out))
     assert_points(xyz(b["vertex"]), expected(xyz(vertices), r, np.float32))
     assert_points(xyz(b["vertex"], ("nx", "ny", "nz")), expected(xyz(vertices, ("nx", "ny", "nz")), r, np.float32))
+
+
+#: a CPU run of the command in a fresh process, which then says whether torch was imported
+TORCH_PROBE = """
+import sys
+from quatbatch import cli
+status = cli.main(sys.argv[1:])
+print("torch imported" if "torch" in sys.modules else "no torch")
+sys.exit(status)
+"""
+
+
+def test_a_cpu_run_never_imports_torch(tmp_path, rng):
+    """The command rotates on quatbatch.numpy: on the CPU, torch is never imported (it would cost
+    1.5 s of a 1 s run), not for PLY, .npy, several files, nor for an error."""
+    ply_in = write_ply(tmp_path / "in.ply", make_vertices(rng, 50), faces=make_faces(rng, 5, 50))
+    np.save(tmp_path / "in.npy", rng.normal(size=(20, 3)).astype(np.float32))
+    runs = [
+        (["rotate", ply_in, tmp_path / "out.ply", *ROT_ARGS], 0),
+        (["rotate", tmp_path / "in.npy", tmp_path / "out.npy", "--euler-zxz", "1,2,3", "--frame"], 0),
+        (["rotate", ply_in, tmp_path / "in.npy", "--out-dir", tmp_path / "dir", "--axis-angle", "0,0,1,1"], 0),
+        (["rotate", tmp_path / "missing.ply", tmp_path / "out2.ply", *ROT_ARGS], 1),
+    ]
+    for argv, status in runs:
+        result = subprocess.run(
+            [sys.executable, "-c", TORCH_PROBE, *map(str, argv)], capture_output=True, text=True, timeout=120
+        )
+        assert result.returncode == status, result.stderr
+        assert result.stdout == "no torch\n", (argv, result.stdout)
+    # the outputs are the rotation (against SciPy), so the probe ran the real command
+    out = plyfile.PlyData.read(str(tmp_path / "out.ply"))["vertex"]
+    vertices = plyfile.PlyData.read(str(ply_in))["vertex"]
+    assert_points(xyz(out), expected(xyz(vertices), ROT, np.float32))
 
 
 def _peak_rss_bytes(argv) -> int:

@@ -18,7 +18,10 @@ from typing import BinaryIO
 
 import numpy as np
 
-#: ``transform(v)``: an ``(n, 3)`` native-endian float array in, the rotated ``(n, 3)`` array out
+#: ``transform(v)``: an ``(n, 3)`` native-endian float array in, the transformed points out, in
+#: ``v``'s dtype (rounded once from the precision it computes in). It may write them into ``v``
+#: itself and return ``v``, so callers pass an array they own, of the stored type or wider
+#: (float64 for float16 storage, so that storing the result is its only other rounding).
 Transform = Callable[[np.ndarray], np.ndarray]
 #: called with the number of points just written, after each chunk
 OnChunk = Callable[[int], None]
@@ -40,7 +43,7 @@ class PointFile:
     #: how many points (vertices) rotate
     count: int
     #: the native float type ``transform`` receives the coordinates in (the stored type, but
-    #: float32 for float16); the output stores them back in the file's own type
+    #: float64 for float16); the output stores them back in the file's own type
     coord_dtype: np.dtype
     #: what rotates, for messages: ``["x, y, z", "nx, ny, nz"]``
     rotated: list[str]
@@ -50,8 +53,19 @@ class PointFile:
         """Read the header of ``path`` and check that it can be rotated (nothing else is read)."""
         raise NotImplementedError
 
-    def stream(self, dst: BinaryIO, transform: Transform, chunk_size: int, on_chunk: OnChunk) -> None:
-        """Write the rotated file to ``dst``, reading and rotating ``chunk_size`` points at a time."""
+    def stream(
+        self,
+        dst: BinaryIO,
+        transform: Transform,
+        chunk_size: int,
+        on_chunk: OnChunk,
+        directions: Transform | None = None,
+    ) -> None:
+        """Write the transformed file to ``dst``, reading ``chunk_size`` points at a time.
+
+        ``transform`` moves the positions; ``directions`` (default: ``transform``) turns the
+        direction vectors (normals), which a rigid transform rotates but never translates.
+        """
         raise NotImplementedError
 
 

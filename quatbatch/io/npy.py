@@ -72,7 +72,7 @@ class NpyFile(PointFile):
         return cls(
             path=path,
             count=math.prod(shape[:-1]),
-            coord_dtype=stored if dtype.itemsize > 2 else np.dtype("f4"),
+            coord_dtype=stored if dtype.itemsize > 2 else np.dtype("f8"),
             rotated=["x, y, z"],
             shape=tuple(shape),
             dtype=dtype,
@@ -80,7 +80,15 @@ class NpyFile(PointFile):
             data_start=data_start,
         )
 
-    def stream(self, dst: BinaryIO, transform: Transform, chunk_size: int, on_chunk: OnChunk) -> None:
+    def stream(
+        self,
+        dst: BinaryIO,
+        transform: Transform,
+        chunk_size: int,
+        on_chunk: OnChunk,
+        directions: Transform | None = None,
+    ) -> None:
+        # (..., 3) positions only: directions has nothing to turn
         # The output is always C-ordered: np.load gives the same array back either way.
         header = {"descr": np.lib.format.dtype_to_descr(self.dtype), "fortran_order": False, "shape": self.shape}
         try:
@@ -102,6 +110,8 @@ class NpyFile(PointFile):
                         rows[:, i] = col_buf[:n]
                 else:
                     read_exact(src, rows, self.path)
-                rows[...] = transform(rows.astype(self.coord_dtype, copy=False))
+                r = transform(rows.astype(self.coord_dtype, copy=False))
+                if r is not rows:
+                    rows[...] = r
                 dst.write(as_bytes(rows))
                 on_chunk(n)

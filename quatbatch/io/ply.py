@@ -255,16 +255,25 @@ class PlyFile(PointFile):
         _check_binary_size(f, path, elements, ply.byte_order, header_len, size)
         return cls(vertex_start=start, record=record, **common)
 
-    def stream(self, dst: BinaryIO, transform: Transform, chunk_size: int, on_chunk: OnChunk) -> None:
+    def stream(
+        self,
+        dst: BinaryIO,
+        transform: Transform,
+        chunk_size: int,
+        on_chunk: OnChunk,
+        directions: Transform | None = None,
+    ) -> None:
+        # x, y, z move with transform; the normals nx, ny, nz turn with directions
+        turns = [transform if names[0] == "x" else directions or transform for names, _ in self.triples]
         with open_input(self.path) as src:
             if self.text:
-                self._stream_ascii(src, dst, transform, chunk_size, on_chunk)
+                self._stream_ascii(src, dst, turns, chunk_size, on_chunk)
             else:
-                self._stream_binary(src, dst, transform, chunk_size, on_chunk)
+                self._stream_binary(src, dst, turns, chunk_size, on_chunk)
                 # whatever follows the vertex element (faces, ...) is copied as it is
                 shutil.copyfileobj(src, dst, 1 << 20)
 
-    def _stream_binary(self, src, dst, transform, chunk_size, on_chunk) -> None:
+    def _stream_binary(self, src, dst, turns, chunk_size, on_chunk) -> None:
         copy_exact(src, dst, self.vertex_start, self.path)  # header and any elements before
         # Plain reads into one reused buffer rather than a memory map: pages of a mapped file count
         # in the process's resident set once touched, so mapping a large file grows RSS to its size.
@@ -277,20 +286,24 @@ class PlyFile(PointFile):
             rows = buf[: min(chunk_size, self.count - start)]
             read_exact(src, rows, self.path)
             if plain:
-                dst.write(np.ascontiguousarray(transform(rows.view(dtype0).reshape(-1, 3)), dtype0))
+                v = rows.view(dtype0).reshape(-1, 3)
+                r = turns[0](v)  # in the read buffer itself, or copied there
+                if r is not v:
+                    v[...] = r
+                dst.write(as_bytes(rows))
                 on_chunk(len(rows))
                 continue
-            for names, dtype in self.triples:
+            for (names, dtype), turn in zip(self.triples, turns):
                 v = np.empty((len(rows), 3), dtype)
                 for i, n in enumerate(names):
                     v[:, i] = rows[n]
-                r = transform(v)
+                r = turn(v)
                 for i, n in enumerate(names):
                     rows[n] = r[:, i]  # cast to the stored type and byte order; others untouched
             dst.write(as_bytes(rows))
             on_chunk(len(rows))
 
-    def _stream_ascii(self, src, dst, transform, chunk_size, on_chunk) -> None:
+    def _stream_ascii(self, src, dst, turns, chunk_size, on_chunk) -> None:
         # Streamed line by line: an ASCII PLY row is one line, so chunks of lines are chunks of
         # vertices. Only the rotated tokens are re-formatted; the others are copied as they were
         # written (tokens are re-joined with single spaces).
@@ -319,12 +332,12 @@ class PlyFile(PointFile):
                     raise InputError(f"{self.path}: {where}: expected {width} vertex values, got {len(tokens)}")
                 rows.append(tokens)
                 ends.append(line[len(body) :])
-            for cols, (_, dtype) in zip(columns, self.triples):
+            for cols, (_, dtype), turn in zip(columns, self.triples, turns):
                 try:
                     v = np.array([[row[c] for c in cols] for row in rows], dtype=np.float64).astype(dtype)
                 except ValueError:
                     raise self._not_a_number(rows, cols, line_no) from None
-                r = np.asarray(transform(v)).astype(dtype)
+                r = np.asarray(turn(v)).astype(dtype)
                 # enough digits to read back as the same value of the stored type (repr: the fewest)
                 fmt = "{:.9g}" if dtype.itemsize == 4 else "{!r}"
                 text = [fmt.format(x).encode() for x in r.reshape(-1).tolist()]
