@@ -1237,7 +1237,7 @@ ERRORS = [
         "extension",
         ["{d}/points.xyz", "{out}.xyz", *ROT_ARGS],
         1,
-        r"points\.xyz: unsupported file type '\.xyz'; expected one of \.ply, \.npy$",
+        r"points\.xyz: unsupported file type '\.xyz'; expected one of \.ply, \.npy, \.las, \.laz$",
     ),
     ("not_npy", ["{d}/not_npy.npy", "{out}.npy", *ROT_ARGS], 1, r"not_npy\.npy: not a valid \.npy file: "),
     (

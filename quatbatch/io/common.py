@@ -213,12 +213,12 @@ def atomic_output(path: Path) -> Iterator[BinaryIO]:
         path: the file to write; its directory must exist.
 
     Yields:
-        A binary file open for writing.
+        A binary file open for writing (and reading).
     """
     mode = _new_file_mode(path)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".quatbatch-tmp")
     try:
-        with os.fdopen(fd, "wb") as f:
+        with os.fdopen(fd, "w+b") as f:  # readable too: the LAS writer reads back what laspy wrote
             yield f
             f.flush()
             os.fchmod(f.fileno(), mode)  # mkstemp creates 0o600

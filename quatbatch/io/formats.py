@@ -5,11 +5,13 @@ from __future__ import annotations
 from pathlib import Path
 
 from .common import InputError, PointFile
+from .las import LasFile
 from .npy import NpyFile
 from .ply import PlyFile
 
-#: the point-file formats by suffix (lower case)
-FORMATS: dict[str, type[PointFile]] = {".ply": PlyFile, ".npy": NpyFile}
+#: the point-file formats by suffix (lower case); LAS and LAZ are one format (the header says
+#: whether the points are compressed), and the output keeps the input's compression
+FORMATS: dict[str, type[PointFile]] = {".ply": PlyFile, ".npy": NpyFile, ".las": LasFile, ".laz": LasFile}
 SUFFIXES = tuple(FORMATS)
 
 
@@ -17,14 +19,15 @@ def open_points(path: Path) -> PointFile:
     """Read the header of a point file and check that quatbatch can rotate it.
 
     Args:
-        path: a ``.ply`` (binary little- or big-endian, or ASCII) or ``.npy`` file.
+        path: a ``.ply`` (binary little- or big-endian, or ASCII), ``.npy``, ``.las`` or ``.laz`` file.
 
     Returns:
         A :class:`PointFile` describing it; nothing but the header has been read.
 
     Raises:
         InputError: an unsupported suffix, a malformed header, no ``x, y, z``, non-float
-            coordinates, a wrong shape, or a file shorter than its header says.
+            coordinates, a wrong shape, a file shorter than its header says, or a LAS file of a
+            kind quatbatch does not rewrite (COPC, internal waveforms).
         OSError: the file cannot be opened or read.
     """
     kind = FORMATS.get(path.suffix.lower())
