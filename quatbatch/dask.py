@@ -1,69 +1,90 @@
 """Rotating Dask arrays block by block: ``quatbatch.dask.rotate(points, q)``.
 
-Each block of ``points`` (chunked along its leading axes, whole along the last) becomes a torch
-tensor and goes through :func:`quatbatch.rotate` or :func:`quatbatch.rotate_frame` on the worker
-that holds it, so the work spreads over a Dask cluster the way the data do. Same convention as the
-library: quaternions scalar first ``(w, x, y, z)``, points ``(..., 3)``, active rotation on column
-vectors; a zero quaternion gives NaN in its rows.
+Each block of ``points`` (chunked along its leading axes, whole along the last) goes through
+:func:`quatbatch.numpy.rotate` or :func:`quatbatch.numpy.rotate_frame` on the worker that holds it
+(on CUDA: through the torch API, which equals it bit for bit), so the work spreads over a Dask
+cluster the way the data do. Same convention as the library: quaternions scalar first
+``(w, x, y, z)``, points ``(..., 3)``, active rotation on column vectors; a zero quaternion gives
+NaN in its rows.
 
-Needs the optional extra: ``pip install "quatbatch[dask]"``. ``import quatbatch`` does not import
-this module (nor Dask).
+On the CPU neither this module nor its tasks import torch; ``device="cuda"`` (or a torch tensor
+as ``q``) does. Needs the optional extra: ``pip install "quatbatch[dask]"``. ``import quatbatch``
+does not import this module (nor Dask).
 """
 
 from __future__ import annotations
 
 import math
 import numbers
+import re
+import sys
 import threading
+from typing import TYPE_CHECKING
 
 import numpy as np
-import torch
 
 try:
     import dask.array as da
 except ImportError as e:  # pragma: no cover - depends on the environment
     raise ImportError('quatbatch.dask needs Dask: pip install "quatbatch[dask]"') from e
 
-import quatbatch as qb
+from . import numpy as qbn
+from ._rotation import DEFAULT_METHOD
+
+if TYPE_CHECKING:
+    import torch
 
 __all__ = ["rotate"]
 
-_DTYPES = {np.dtype(np.float32): torch.float32, np.dtype(np.float64): torch.float64}
-
-
-def _tensor(block: np.ndarray) -> torch.Tensor:
-    # torch wants writable memory (it warns otherwise); blocks of a read-only source (a memmap, a
-    # broadcast quaternion) are copied, the others are used in place. quatbatch never writes to them.
-    return torch.from_numpy(np.require(block, requirements=("C", "W")))
-
+_DTYPES = (np.dtype(np.float32), np.dtype(np.float64))
+#: the devices quatbatch's kernels run on, spelled as torch spells them
+_DEVICE = re.compile(r"(cpu|cuda)(:\d+)?")
 
 #: One quatbatch call at a time per process. Two threads making the first call of a kernel variant
 #: at once can fail inside Warp (a KeyError from its module hashing; reproduced with two plain
-#: threads, and under Dask's threaded scheduler). Serialising costs little: one call already
-#: spreads a large block over quatbatch's own CPU threads (qb.set_num_threads).
+#: threads, and under Dask's threaded scheduler), and a CPU call replays a recorded launch whose
+#: argument descriptors it rewrites in place. Serialising costs little: one call already spreads
+#: a large block over quatbatch's own CPU threads (quatbatch.numpy.set_num_threads).
 _call_lock = threading.Lock()
+
+
+def _torch():
+    """torch, if this process has imported it (a tensor or torch.device can only come from it)."""
+    return sys.modules.get("torch")
 
 
 def _rotate_block(points, q, *, frame, method, assume_unit, device):
     """One block: numpy in, numpy out (module level so that worker processes can unpickle it)."""
-    rotate = qb.rotate_frame if frame else qb.rotate
-    p = _tensor(points).to(device)
+    if device.startswith("cpu"):
+        rotate = qbn.rotate_frame if frame else qbn.rotate
+        with _call_lock:
+            return rotate(np.asarray(q, points.dtype), points, method=method, assume_unit=assume_unit)
+    import torch
+
+    import quatbatch as qb
+
+    # torch wants writable memory (it warns otherwise); blocks of a read-only source (a memmap, a
+    # broadcast quaternion) are copied, the others are used in place. quatbatch never writes to them.
+    p = torch.from_numpy(np.require(points, requirements=("C", "W"))).to(device)
+    qt = torch.from_numpy(np.require(q, dtype=points.dtype, requirements=("C", "W"))).to(device)
+    rotate_t = qb.rotate_frame if frame else qb.rotate
     with _call_lock:
-        out = rotate(_tensor(q).to(device), p, method=method, assume_unit=assume_unit)
+        out = rotate_t(qt, p, method=method, assume_unit=assume_unit)
     return out.cpu().numpy()
 
 
 def _device(device) -> str:
     """``device`` as the string each block is moved to: a CPU or CUDA device, checked here."""
-    if not isinstance(device, (str, torch.device)):
+    torch = _torch()
+    if torch is not None and isinstance(device, torch.device):
+        parsed = str(device)
+    elif isinstance(device, str):
+        parsed = device
+    else:
         raise TypeError(f"Expected `device` to be a str or torch.device, got {type(device).__name__} {device!r}.")
-    try:
-        parsed = torch.device(device)
-    except RuntimeError:  # not a device string torch knows
-        parsed = None
-    if parsed is None or parsed.type not in ("cpu", "cuda"):  # quatbatch's kernels run on these two
+    if not _DEVICE.fullmatch(parsed):  # quatbatch's kernels run on these two
         raise ValueError(f"Expected `device` to be 'cpu', 'cuda' or 'cuda:N', got {device!r}.")
-    return str(parsed)
+    return parsed
 
 
 def _real_array(q):
@@ -72,7 +93,8 @@ def _real_array(q):
     ``np.asarray(q, dtype=float)`` would take a None as NaN and drop the imaginary part of a
     complex number with only a warning; those are refused here, with the element's index.
     """
-    if isinstance(q, torch.Tensor):
+    torch = _torch()
+    if torch is not None and isinstance(q, torch.Tensor):
         q = q.detach().cpu()
         q = (q.to(torch.float64) if q.is_floating_point() else q).numpy()  # numpy has no bfloat16
     elif q is None or isinstance(q, (str, bytes)):
@@ -105,11 +127,11 @@ def rotate(
     q,
     *,
     frame: bool = False,
-    method: str = qb.DEFAULT_METHOD,
+    method: str = DEFAULT_METHOD,
     assume_unit: bool = False,
     device: str | torch.device = "cpu",
 ) -> da.Array:
-    """Rotate a Dask array of points, each block with :func:`quatbatch.rotate` where it lives.
+    """Rotate a Dask array of points, each block with :func:`quatbatch.numpy.rotate` where it lives.
 
     Lazy: returns a Dask array with the chunks of ``points``; nothing is computed until the caller
     computes it (on whichever scheduler or ``distributed`` cluster is active).
@@ -126,7 +148,8 @@ def rotate(
             instead of ``q v q^-1``.
         method: ``"sandwich"``, ``"rodrigues"`` or ``"matrix"`` (see :func:`quatbatch.rotate`).
         assume_unit: use the unit-only shortcuts; wrong unless ``|q| = 1``.
-        device: where each block is rotated (``"cuda"`` copies it there and back).
+        device: where each block is rotated: ``"cpu"`` through quatbatch.numpy, without torch;
+            ``"cuda"`` copies it there and back through the torch API.
 
     Returns:
         A Dask array of the shape, chunks and dtype of ``points``.
@@ -160,9 +183,8 @@ def rotate(
         )
     # The library checks method, assume_unit and dtypes with its own messages: ask it now, on
     # empty inputs, rather than in the first block on some worker.
-    dtype = _DTYPES[points.dtype]
-    check = qb.rotate_frame if frame else qb.rotate
-    check(torch.zeros(0, 4, dtype=dtype), torch.zeros(0, 3, dtype=dtype), method=method, assume_unit=assume_unit)
+    check = qbn.rotate_frame if frame else qbn.rotate
+    check(np.zeros((0, 4), points.dtype), np.zeros((0, 3), points.dtype), method=method, assume_unit=assume_unit)
 
     points = points.rechunk({points.ndim - 1: 3})
     kwargs = dict(frame=frame, method=method, assume_unit=assume_unit, device=device)

@@ -282,3 +282,27 @@ def test_on_a_local_cluster_of_two_worker_processes(rng):
         single, per_point = single.result(), per_point.result()
     assert_close(single, reference(q[0], points), np.float64)
     assert_close(per_point, reference(q, points, frame=True), np.float64)
+
+
+def test_cpu_blocks_never_import_torch():
+    """On the CPU the blocks go through quatbatch.numpy: neither the module nor its tasks import
+    torch (checked in a fresh process, against a float64 numpy oracle)."""
+    import subprocess
+    import sys
+    import textwrap
+
+    code = textwrap.dedent(
+        """
+        import sys
+        import numpy as np
+        import dask.array as da
+        import quatbatch.dask as qd
+        points = np.arange(30.0).reshape(10, 3)
+        out = qd.rotate(da.from_array(points, chunks=(4, 3)), [0.0, 0.0, 0.0, 1.0]).compute(scheduler="threads")
+        assert np.allclose(out, points * [-1, -1, 1], rtol=0, atol=1e-13), out  # a half turn about z
+        print("torch" in sys.modules)
+        """
+    )
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.strip() == "False"
