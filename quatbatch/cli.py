@@ -55,7 +55,9 @@ else:  # set by _import_libraries(), called by main()
     np = qbn = qio = None
 
 DTYPES = ("float32", "float64")
-DEFAULT_CHUNK_SIZE = 1_000_000
+#: points read, rotated and written at a time: 3 MB of float32 x, y, z. Larger chunks are no
+#: faster (the rotation runs in cache-sized blocks whatever the chunk), only larger in memory.
+DEFAULT_CHUNK_SIZE = 250_000
 
 EXAMPLES = """\
 examples:
