@@ -142,10 +142,10 @@ def run(op: Op, args: Sequence, out=None):
     tuple for several outputs)."""
     args = validate(op, args)
     entry = _entry(op, args)
-    if type(entry) is _plan.Plan:  # copies first (see Plan.prepare), then the plan of the copies
+    if isinstance(entry, _plan.Plan):  # copies first (see Plan.prepare), then the plan of the copies
         args = _prepared(args, entry, op.input_kinds)
         entry = _entry(op, args)
-    if type(entry) is _plan.Plan:
+    if isinstance(entry, _plan.Plan):
         raise AssertionError(f"{op.name}: the copies still need copying")  # cannot happen
     plan = entry.plan
     if out is None:
@@ -171,6 +171,18 @@ class NumpyFront(Front):
     @staticmethod
     def scalar(value: float, like: np.ndarray) -> np.ndarray:
         return np.asarray(value, dtype=like.dtype if like.dtype.kind == "f" else np.float64)
+
+    @staticmethod
+    def reject_rows(name: str, value, flags: Op, expected: str, part: tuple = ()) -> None:
+        """The torch front's value check (see ``TorchFront.reject_rows``): run the declared op
+        ``flags`` on ``value`` and raise a ValueError naming the first bad row."""
+        if not isinstance(value, np.ndarray):
+            return  # run() of the op itself names the type error
+        bad = run(flags, (value,))
+        if bad.size and bad.any():
+            index = tuple(int(i) for i in np.argwhere(bad)[0])
+            got = tuple(float(x) for x in np.asarray(value[index][part]).reshape(-1))
+            raise ValueError(f"Expected `{name}` to have {expected}, got {got} at index {index}.")
 
 
 FRONT = NumpyFront()
