@@ -180,7 +180,7 @@ def build_parser() -> argparse.ArgumentParser:
         "with --out-dir, every path is an input",
     )
 
-    rotation = p.add_argument_group("rotation (exactly one)")
+    rotation = p.add_argument_group("rotation (exactly one), and translation")
     which = rotation.add_mutually_exclusive_group(required=True)
     which.add_argument("--quat", type=_numbers(4, "W,X,Y,Z"), metavar="W,X,Y,Z", help="a quaternion, scalar first")
     which.add_argument(
@@ -195,10 +195,27 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="PHI,THETA,PSI",
         help="PHI about Z, then THETA about X, then PSI about Z, all fixed axes (radians)",
     )
+    which.add_argument(
+        "--matrix",
+        type=Path,
+        metavar="FILE",
+        help="a rigid transform [[R, t], [0, 0, 0, 1]]: a 4x4 text file (numbers separated by spaces or "
+        "commas) or .npy; R orthonormal to 1e-6",
+    )
+    rotation.add_argument(
+        "--translate",
+        type=_numbers(3, "X,Y,Z"),
+        metavar="X,Y,Z",
+        help="then translate by (X, Y, Z): x' = R x + t (normals are rotated, never translated)",
+    )
     rotation.add_argument(
         "--degrees", action="store_true", help="the angles of --axis-angle or --euler-zxz are degrees"
     )
-    rotation.add_argument("--frame", action="store_true", help="coordinate-frame rotation q^-1 v q (undoes q v q^-1)")
+    rotation.add_argument(
+        "--frame",
+        action="store_true",
+        help="the inverse: coordinate-frame rotation q^-1 v q (undoes q v q^-1); with a translation x = R^-1 (x' - t)",
+    )
 
     compute = p.add_argument_group("computation")
     compute.add_argument(
@@ -243,7 +260,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 #: options whose values may start with "-": argparse takes "-0.5,0.5,0.5,0.5" for an option (it is
 #: not a plain negative number) and would report "expected one argument" for "--quat -0.5,..."
-_VALUE_OPTIONS = ("--quat", "--axis-angle", "--euler-zxz")
+_VALUE_OPTIONS = ("--quat", "--axis-angle", "--euler-zxz", "--translate")
 
 
 def _join_option_values(argv: Sequence[str]) -> list[str]:
@@ -266,6 +283,14 @@ def _join_option_values(argv: Sequence[str]) -> list[str]:
 
 def _check_rotation(args: argparse.Namespace) -> None:
     """Refuse option values that describe no rotation (before any Warp work)."""
+    if args.matrix is not None:
+        if args.degrees:
+            raise UsageError("argument --degrees: applies to --axis-angle and --euler-zxz, not to --matrix")
+        if args.translate is not None:
+            raise UsageError(
+                "argument --translate: not allowed with argument --matrix (its last column is the translation)"
+            )
+        args.rigid = _read_matrix(args.matrix)
     if args.quat is not None:
         if args.degrees:
             raise UsageError("argument --degrees: applies to --axis-angle and --euler-zxz, not to --quat")
@@ -275,6 +300,59 @@ def _check_rotation(args: argparse.Namespace) -> None:
         *axis, angle = args.axis_angle
         if not any(axis) and angle != 0:
             raise UsageError("argument --axis-angle: the axis 0,0,0 has no direction")
+
+
+#: how far from orthonormal the rotation block of ``--matrix`` may be: ``max |R^T R - I|``
+ORTHONORMAL_TOLERANCE = 1e-6
+
+
+def _read_matrix(path: Path) -> np.ndarray:
+    """The 4x4 float64 matrix of ``--matrix``, checked to be a rigid transform, or a UsageError."""
+    try:
+        if path.suffix.lower() == ".npy":
+            m = np.load(path, allow_pickle=False)
+        else:
+            with open(path, encoding="utf-8") as f:
+                rows = [
+                    line.replace(",", " ").split() for line in f if line.strip() and not line.lstrip().startswith("#")
+                ]
+            m = np.array([[float(x) for x in row] for row in rows]) if len({len(r) for r in rows}) <= 1 else None
+            if m is None:
+                raise UsageError(f"argument --matrix: {path}: its rows have different lengths")
+    except OSError as e:
+        raise UsageError(f"argument --matrix: cannot read {path}: {e.strerror or e}") from None
+    except ValueError as e:  # a word among the numbers; a .npy that is not one
+        raise UsageError(f"argument --matrix: {path}: not a matrix of numbers ({e})") from None
+    if m.shape != (4, 4):
+        raise UsageError(f"argument --matrix: {path}: expected a 4x4 matrix, got shape {m.shape}")
+    if m.dtype.kind not in "fiu" or not np.isfinite(m).all():
+        raise UsageError(f"argument --matrix: {path}: expected finite real numbers, got {m.dtype} {m.tolist()}")
+    m = m.astype(np.float64)
+    if not (m[3] == [0, 0, 0, 1]).all():
+        raise UsageError(f"argument --matrix: {path}: its last row is {' '.join(f'{x:g}' for x in m[3])}, not 0 0 0 1")
+    r = m[:3, :3]
+    error = float(np.abs(r.T @ r - np.eye(3)).max())
+    if error > ORTHONORMAL_TOLERANCE:
+        raise UsageError(
+            f"argument --matrix: {path}: its rotation block is not orthonormal "
+            f"(max |R^T R - I| = {error:.2g}, more than {ORTHONORMAL_TOLERANCE:g})"
+        )
+    if np.linalg.det(r) < 0:
+        raise UsageError(
+            f"argument --matrix: {path}: its rotation block is a reflection (determinant -1), not a rotation"
+        )
+    return m
+
+
+def _pose(args: argparse.Namespace) -> tuple[np.ndarray, np.ndarray | None]:
+    """The transform the options describe: a float64 unit quaternion ``(w, x, y, z)`` and the
+    translation (None where there is none, so that the points are rotated and nothing else)."""
+    if args.matrix is not None:
+        m = args.rigid  # read and checked by _check_rotation
+        t = m[:3, 3].copy()
+        return qbn.normalize(qbn.from_matrix(np.ascontiguousarray(m[:3, :3]))), (t if t.any() else None)
+    t = None if args.translate is None or not any(args.translate) else np.array(args.translate, np.float64)
+    return _quaternion(args), t
 
 
 def _quaternion(args: argparse.Namespace) -> np.ndarray:
@@ -350,9 +428,10 @@ def _same_file(a: Path, b: Path) -> bool:
 CPU_BLOCK = 65_536
 
 
-def _transform(q: np.ndarray, args: argparse.Namespace):
-    """``(n, 3)`` numpy points to rotated numpy points of their own dtype, computed in ``--dtype``
-    on ``--device`` (see :data:`quatbatch.io.Transform`).
+def _transform(q: np.ndarray, t: np.ndarray | None, args: argparse.Namespace):
+    """``(n, 3)`` numpy points to transformed numpy points of their own dtype (see
+    :data:`quatbatch.io.Transform`): ``R x + t`` (``qb.transform``), or ``R x`` where ``t`` is
+    None (``qb.rotate``); with ``--frame`` their inverses. Computed in ``--dtype`` on ``--device``.
 
     On the CPU through ``quatbatch.numpy``, in place: in ``CPU_BLOCK`` points at a time, through
     one small buffer of the compute dtype where the points' dtype is another. On CUDA through the
@@ -367,17 +446,33 @@ def _transform(q: np.ndarray, args: argparse.Namespace):
 
         import quatbatch as qb
 
-        rotate_t = qb.rotate_frame if args.frame else qb.rotate
-        q_cuda = torch.from_numpy(q).to("cuda", getattr(torch, args.dtype))
+        def on(x: np.ndarray):
+            return torch.from_numpy(x).to("cuda", getattr(torch, args.dtype))
+
+        q_cuda, t_cuda = on(q), None if t is None else on(t)
+        if t is None:
+            rotate_t = qb.rotate_frame if args.frame else qb.rotate
+        else:
+            move = qb.transform_inverse if args.frame else qb.transform
+
+            def rotate_t(q_, v_, method):
+                return move(q_, t_cuda, v_, method=method)
 
         def on_cuda(v: np.ndarray) -> np.ndarray:
-            points = torch.from_numpy(np.ascontiguousarray(v)).to("cuda", q_cuda.dtype)
+            points = on(np.ascontiguousarray(v))
             return rotate_t(q_cuda, points, method=args.method).cpu().numpy().astype(v.dtype, copy=False)
 
         return on_cuda
 
-    rotate = qbn.rotate_frame if args.frame else qbn.rotate
     q_compute = q.astype(dtype)
+    if t is None:
+        rotate = qbn.rotate_frame if args.frame else qbn.rotate
+    else:
+        move, t_compute = (qbn.transform_inverse if args.frame else qbn.transform), t.astype(dtype)
+
+        def rotate(q_, v_, method, out):
+            return move(q_, t_compute, v_, method=method, out=out)
+
     scratch = np.empty((CPU_BLOCK, 3), dtype)
 
     def on_cpu(v: np.ndarray) -> np.ndarray:
@@ -478,11 +573,12 @@ def _make_out_dir(path: Path) -> None:
         raise CliError(f"cannot create {path}: {e.strerror or e}") from None
 
 
-def _write(job: _Job, transform, chunk_size: int, on_chunk, several: bool) -> None:
+def _write(job: _Job, transforms, chunk_size: int, on_chunk, several: bool) -> None:
     """Stream one file into its output, atomically; a CliError names what failed."""
+    positions, directions = transforms
     try:
         with qio.atomic_output(job.target) as dst:
-            job.source.stream(dst, transform, chunk_size, on_chunk)
+            job.source.stream(dst, positions, chunk_size, on_chunk, directions)
     except qio.InputError as e:
         raise CliError(f"{e}; {job.output} left unchanged") from None
     except qio.OutputError as e:
@@ -492,12 +588,17 @@ def _write(job: _Job, transform, chunk_size: int, on_chunk, several: bool) -> No
 
 
 def _prepare(args: argparse.Namespace):
-    """Warp started, the rotation built, the threads set: the transform of every chunk."""
+    """Warp started, the transform built, the threads set: the functions every chunk goes
+    through, ``(positions, directions)``; directions is None (the same) without a translation."""
     _start_warp_quietly()
-    q = _quaternion(args)
+    q, t = _pose(args)
     if args.threads is not None:
         qbn.set_num_threads(args.threads)
-    return _transform(q, args)
+    return _transform(q, t, args), None if t is None else _transform(q, None, args)
+
+
+def _verb(args: argparse.Namespace) -> str:
+    return "rotated" if args.translate is None and args.matrix is None else "transformed"
 
 
 class _NoBar:
@@ -539,15 +640,15 @@ def _rotate_command(args: argparse.Namespace) -> int:
     job.target = _output_path(args)
     if args.device == "cuda":
         _check_cuda()
-    transform = _prepare(args)
+    transforms = _prepare(args)
 
     began = time.perf_counter()
     with _bar(args, job.source.count, args.input.name) as bar:
-        _write(job, transform, args.chunk_size, bar.update, several=False)
+        _write(job, transforms, args.chunk_size, bar.update, several=False)
     if not args.quiet:
         elapsed = time.perf_counter() - began
         _say(
-            f"quatbatch: rotated {job.source.count:,} points ({'; '.join(job.source.rotated)}) "
+            f"quatbatch: {_verb(args)} {job.source.count:,} points ({'; '.join(job.source.rotated)}) "
             f"from {args.input} into {job.output} in {elapsed:.2f} s"
         )
     return 0
@@ -575,7 +676,7 @@ def _rotate_into_dir(args: argparse.Namespace) -> int:
             fail(job, str(e))
             continue
         ready.append(job)
-    transform = _prepare(args) if ready else None
+    transforms = _prepare(args) if ready else None
 
     began = time.perf_counter()
     points = finished = 0
@@ -583,7 +684,7 @@ def _rotate_into_dir(args: argparse.Namespace) -> int:
         for job in ready:
             bar.set_description_str(job.input.name, refresh=False)
             try:
-                _write(job, transform, args.chunk_size, bar.update, several=True)
+                _write(job, transforms, args.chunk_size, bar.update, several=True)
             except CliError as e:
                 fail(job, str(e))
                 continue
@@ -600,7 +701,7 @@ def _rotate_into_dir(args: argparse.Namespace) -> int:
         elapsed = time.perf_counter() - began
         files = f"{finished} of {len(jobs)} files" if failed else f"{finished} file{'s' * (finished != 1)}"
         _say(
-            f"quatbatch: rotated {points:,} points in {files} into {args.out_dir} in {elapsed:.2f} s"
+            f"quatbatch: {_verb(args)} {points:,} points in {files} into {args.out_dir} in {elapsed:.2f} s"
             + (f"; {len(failed)} failed" if failed else "")
         )
     return 1 if failed else 0

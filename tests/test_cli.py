@@ -1316,7 +1316,7 @@ ERRORS = [
         "no_rotation",
         ["{good}", "{out}.ply"],
         2,
-        r"^quatbatch rotate: error: one of the arguments --quat --axis-angle --euler-zxz is required$",
+        r"^quatbatch rotate: error: one of the arguments --quat --axis-angle --euler-zxz --matrix is required$",
     ),
     (
         "quat_count",
