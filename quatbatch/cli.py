@@ -4,7 +4,8 @@
     quatbatch rotate IN --in-place   ROTATION [options]
     quatbatch rotate IN... --out-dir DIR ROTATION [options]
 
-    ROTATION: --quat W,X,Y,Z | --axis-angle X,Y,Z,ANGLE | --euler-zxz PHI,THETA,PSI
+    ROTATION: --quat W,X,Y,Z | --axis-angle X,Y,Z,ANGLE | --euler-zxz PHI,THETA,PSI | --matrix FILE,
+              then --translate X,Y,Z if given (x' = R x + t; --frame: the inverse)
 
 Each file is read and rotated ``--chunk-size`` points at a time, so memory stays bounded whatever
 its size. Each output is written to a temporary file beside it and renamed over it only once
@@ -65,6 +66,8 @@ examples:
   quatbatch rotate scan.ply scan.ply --in-place --euler-zxz 0.1,0.2,0.3
   quatbatch rotate points.npy out.npy --quat=-0.5,0.5,0.5,0.5 --frame --dtype float32
   quatbatch rotate tiles/*.laz --out-dir turned/ --axis-angle 0,0,1,-12.5 --degrees
+  quatbatch rotate scan.las world.las --matrix camera_to_world.txt
+  quatbatch rotate scan.las local.las --quat 1,0,0,0 --translate=-500000,-5400000,0
 
 Quaternions are scalar first (w, x, y, z); any nonzero length stands for the rotation of q/|q|.
 The rotation is active (q v q^-1); --frame expresses the points in the rotated frame (q^-1 v q).
@@ -146,7 +149,8 @@ def _positive_int(text: str) -> int:
 
 USAGE = (
     "quatbatch rotate (IN OUT | IN --in-place | IN... --out-dir DIR)\n"
-    "                 (--quat W,X,Y,Z | --axis-angle X,Y,Z,ANGLE | --euler-zxz PHI,THETA,PSI) [options]"
+    "                 (--quat W,X,Y,Z | --axis-angle X,Y,Z,ANGLE | --euler-zxz PHI,THETA,PSI | --matrix FILE)\n"
+    "                 [--translate X,Y,Z] [options]"
 )
 
 

@@ -3,8 +3,10 @@
 Expected points come from SciPy's ``Rotation`` in float64 (and ``qb.rotate`` in float64 for the
 main case), rounded to the file's type; files are written and read back with plyfile's own
 reader and writer, which share no code with the command's data path. Most cases call
-``cli.main`` in this process (a subprocess costs two seconds of imports); the ones that need a
-real process (exit status, no traceback, signals, peak memory, the console script) run one.
+``cli.main`` in this process (a subprocess costs half a second of imports); the ones that need a
+real process (exit status, no traceback, signals, peak memory, the console script, no torch) run one.
+LAS/LAZ, several files and rigid transforms have files of their own (test_las.py,
+test_cli_files.py, test_cli_transform.py).
 """
 
 from __future__ import annotations
