@@ -1657,15 +1657,44 @@ def test_a_cpu_run_never_imports_torch(tmp_path, rng):
     assert_points(xyz(out), expected(xyz(vertices), ROT, np.float32))
 
 
+#: runs a command and prints its own peak resident set. A small process (python -S, ~10 MB) must
+#: start it: Linux carries the parent's resident set into a forked child's ru_maxrss, so a child
+#: of this test process (hundreds of MB, torch loaded) would report at least that much.
+RSS_LAUNCHER = """
+import os, subprocess, sys
+proc = subprocess.Popen(sys.argv[1:], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+_, status, usage = os.wait4(proc.pid, 0)
+err = proc.stderr.read().decode()
+print(os.waitstatus_to_exitcode(status), usage.ru_maxrss * 1024)
+sys.stderr.write(err)
+"""
+
+
 def _peak_rss_bytes(argv) -> int:
-    """Run a command and return its own peak resident set (``wait4`` gives one child's rusage)."""
-    proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    _, status, usage = os.wait4(proc.pid, 0)
-    stderr = proc.stderr.read().decode()
-    proc.stderr.close()
-    proc.returncode = os.waitstatus_to_exitcode(status)
-    assert proc.returncode == 0, stderr
-    return usage.ru_maxrss * 1024  # kilobytes on Linux
+    """Run a command and return its own peak resident set, through ``RSS_LAUNCHER``."""
+    result = subprocess.run(
+        [sys.executable, "-S", "-c", RSS_LAUNCHER, *map(str, argv)], capture_output=True, text=True, timeout=300
+    )
+    status, peak = map(int, result.stdout.split())
+    assert status == 0, result.stderr
+    return peak
+
+
+def test_the_launcher_reports_the_childs_own_peak_not_this_process():
+    ballast = np.ones(40_000_000)  # 320 MB in this process
+    assert _peak_rss_bytes([sys.executable, "-S", "-c", "pass"]) < 100e6
+    del ballast
+
+
+def test_peak_memory_stays_within_150_mb_of_a_bare_import(tmp_path):
+    """The issue's bound: a large run (2M points here; the chunk bounds memory, so 10M is the
+    same) peaks within 150 MB of ``python -c "import quatbatch.numpy"``, Warp's initialisation
+    (about 117 MB, which the bare import does not do) included."""
+    rng = np.random.default_rng(3)
+    src = write_ply(tmp_path / "in.ply", make_vertices(rng, 2_000_000, VERTEX_DTYPE[:3]))
+    bare = _peak_rss_bytes([sys.executable, "-c", "import quatbatch.numpy"])
+    run = _peak_rss_bytes([sys.executable, "-m", "quatbatch", "rotate", src, tmp_path / "out.ply", *ROT_ARGS, "-q"])
+    assert run - bare < 150e6, (bare, run)
 
 
 def test_peak_memory_is_bounded_by_the_chunk_not_the_file(tmp_path):
