@@ -684,23 +684,27 @@ def _rotate_into_dir(args: argparse.Namespace) -> int:
 
     began = time.perf_counter()
     points = finished = 0
-    with _bar(args, sum(j.source.count for j in ready), "") as bar:
-        for job in ready:
-            bar.set_description_str(job.input.name, refresh=False)
-            try:
-                _write(job, transforms, args.chunk_size, bar.update, several=True)
-            except CliError as e:
-                fail(job, str(e))
-                continue
-            except _Signalled as e:
-                if finished:
-                    e.tail = f"; the {finished} of {len(jobs)} files finished before it are in {args.out_dir}, nothing else was written"
-                raise
-            except Exception as e:  # a bug, or a library's own error: this file fails, the others go on
-                fail(job, f"{job.input}: unexpected {type(e).__name__}: {e}; {job.output} left unchanged")
-                continue
-            finished += 1
-            points += job.source.count
+    try:
+        with _bar(args, sum(j.source.count for j in ready), "") as bar:
+            for job in ready:
+                bar.set_description_str(job.input.name, refresh=False)
+                try:
+                    _write(job, transforms, args.chunk_size, bar.update, several=True)
+                except CliError as e:
+                    fail(job, str(e))
+                    continue
+                except Exception as e:  # a bug, or a library's own error: this file fails, the others go on
+                    fail(job, f"{job.input}: unexpected {type(e).__name__}: {e}; {job.output} left unchanged")
+                    continue
+                finished += 1
+                points += job.source.count
+    except _Signalled as e:  # in a file (whose temporary is gone) or between two
+        if finished:
+            e.tail = (
+                f"; the {finished} of {len(jobs)} files finished before it are in {args.out_dir}, "
+                "nothing else was written"
+            )
+        raise
     if not args.quiet:
         elapsed = time.perf_counter() - began
         files = f"{finished} of {len(jobs)} files" if failed else f"{finished} file{'s' * (finished != 1)}"
