@@ -329,6 +329,24 @@ def test_default_float64_compute_rounds_once(tmp_path, rng):
     np.testing.assert_array_equal(b["y"], vertices["x"])
 
 
+@pytest.mark.parametrize("method", ["sandwich", "rodrigues", "matrix"])
+@pytest.mark.parametrize("dtype", ["float64", "float32"])
+def test_the_numbers_are_the_torch_apis_bit_for_bit(tmp_path, rng, method, dtype):
+    """The command computes on quatbatch.numpy, in place and in blocks: its points are still
+    exactly what the torch API gives (what the command computed before), rounded once."""
+    vertices = make_vertices(rng, 5_000, [("x", "f4"), ("y", "f4"), ("z", "f4")])
+    src = write_ply(tmp_path / "in.ply", vertices)
+    out = tmp_path / "out.ply"
+    argv = ["--axis-angle", "1,2,-0.5,40", "--degrees", "--method", method, "--dtype", dtype]
+    assert run_cli("rotate", src, out, *argv, "--chunk-size", 3000, "-q") == 0
+    axis = torch.tensor([1.0, 2.0, -0.5], dtype=torch.float64)
+    q = qb.normalize(qb.from_axis_angle(axis / axis.abs().max(), math.radians(40)))
+    t = getattr(torch, dtype)
+    ref = qb.rotate(q.to(t), torch.from_numpy(xyz(vertices)).to(t), method=method).numpy().astype(np.float32)
+    got = xyz(plyfile.PlyData.read(str(out))["vertex"])
+    assert got.tobytes() == ref.tobytes()
+
+
 @pytest.mark.parametrize("dtype", ["float32", "float64"])
 def test_dtype_option_sets_compute_precision_and_output_keeps_file_type(tmp_path, rng, dtype):
     vertices = make_vertices(rng, 25)
