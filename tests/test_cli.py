@@ -3,8 +3,10 @@
 Expected points come from SciPy's ``Rotation`` in float64 (and ``qb.rotate`` in float64 for the
 main case), rounded to the file's type; files are written and read back with plyfile's own
 reader and writer, which share no code with the command's data path. Most cases call
-``cli.main`` in this process (a subprocess costs two seconds of imports); the ones that need a
-real process (exit status, no traceback, signals, peak memory, the console script) run one.
+``cli.main`` in this process (a subprocess costs half a second of imports); the ones that need a
+real process (exit status, no traceback, signals, peak memory, the console script, no torch) run one.
+LAS/LAZ, several files and rigid transforms have files of their own (test_las.py,
+test_cli_files.py, test_cli_transform.py).
 """
 
 from __future__ import annotations
@@ -325,6 +327,24 @@ def test_default_float64_compute_rounds_once(tmp_path, rng):
     assert b["z"].tobytes() == vertices["z"].tobytes()
     np.testing.assert_array_equal(b["x"], -vertices["y"])
     np.testing.assert_array_equal(b["y"], vertices["x"])
+
+
+@pytest.mark.parametrize("method", ["sandwich", "rodrigues", "matrix"])
+@pytest.mark.parametrize("dtype", ["float64", "float32"])
+def test_the_numbers_are_the_torch_apis_bit_for_bit(tmp_path, rng, method, dtype):
+    """The command computes on quatbatch.numpy, in place and in blocks: its points are still
+    exactly what the torch API gives (what the command computed before), rounded once."""
+    vertices = make_vertices(rng, 5_000, [("x", "f4"), ("y", "f4"), ("z", "f4")])
+    src = write_ply(tmp_path / "in.ply", vertices)
+    out = tmp_path / "out.ply"
+    argv = ["--axis-angle", "1,2,-0.5,40", "--degrees", "--method", method, "--dtype", dtype]
+    assert run_cli("rotate", src, out, *argv, "--chunk-size", 3000, "-q") == 0
+    axis = torch.tensor([1.0, 2.0, -0.5], dtype=torch.float64)
+    q = qb.normalize(qb.from_axis_angle(axis / axis.abs().max(), math.radians(40)))
+    t = getattr(torch, dtype)
+    ref = qb.rotate(q.to(t), torch.from_numpy(xyz(vertices)).to(t), method=method).numpy().astype(np.float32)
+    got = xyz(plyfile.PlyData.read(str(out))["vertex"])
+    assert got.tobytes() == ref.tobytes()
 
 
 @pytest.mark.parametrize("dtype", ["float32", "float64"])
@@ -1237,7 +1257,7 @@ ERRORS = [
         "extension",
         ["{d}/points.xyz", "{out}.xyz", *ROT_ARGS],
         1,
-        r"points\.xyz: unsupported file type '\.xyz'; expected one of \.ply, \.npy$",
+        r"points\.xyz: unsupported file type '\.xyz'; expected one of \.ply, \.npy, \.las, \.laz$",
     ),
     ("not_npy", ["{d}/not_npy.npy", "{out}.npy", *ROT_ARGS], 1, r"not_npy\.npy: not a valid \.npy file: "),
     (
@@ -1316,7 +1336,7 @@ ERRORS = [
         "no_rotation",
         ["{good}", "{out}.ply"],
         2,
-        r"^quatbatch rotate: error: one of the arguments --quat --axis-angle --euler-zxz is required$",
+        r"^quatbatch rotate: error: one of the arguments --quat --axis-angle --euler-zxz --matrix is required$",
     ),
     (
         "quat_count",
@@ -1483,17 +1503,18 @@ def test_top_level_usage_errors(capfd):
 # -------------------------------------------------------------------------------------------
 
 
-#: ``quatbatch rotate ...`` as the console script runs it, with the import of torch (which
-#: ``import quatbatch`` starts) announced on stdout and slowed, so the test can press Ctrl-C then.
+#: ``quatbatch rotate ...`` as the console script runs it, with the import of Warp (which the
+#: command starts once its signal handling is in place) announced on stdout and slowed, so the
+#: test can press Ctrl-C then.
 SLOW_START_DRIVER = """
 import sys, time
-class SlowTorch:
+class SlowWarp:
     def find_spec(self, name, path=None, target=None):
-        if name == "torch":
-            print("importing torch", flush=True)
+        if name == "warp":
+            print("importing warp", flush=True)
             time.sleep(60)
         return None
-sys.meta_path.insert(0, SlowTorch())
+sys.meta_path.insert(0, SlowWarp())
 from importlib.metadata import entry_points
 (script,) = [e for e in entry_points(group="console_scripts") if e.name == "quatbatch"]
 sys.exit(script.load()())
@@ -1501,8 +1522,8 @@ sys.exit(script.load()())
 
 
 def test_ctrl_c_while_starting_exits_quietly_with_status_130(tmp_path, rng):
-    """Ctrl-C in the first second, while torch and Warp import, printed a 20-40 line traceback
-    (the console script imported them before any of quatbatch's code could catch it)."""
+    """Ctrl-C in the first half second, while numpy and Warp import, printed a 20-40 line
+    traceback when the console script imported them before any of quatbatch's code could catch it."""
     src = write_ply(tmp_path / "in.ply", make_vertices(rng, 5))
     proc = subprocess.Popen(
         [sys.executable, "-c", SLOW_START_DRIVER, "rotate", src, tmp_path / "out.ply", *ROT_ARGS],
@@ -1511,7 +1532,7 @@ def test_ctrl_c_while_starting_exits_quietly_with_status_130(tmp_path, rng):
         text=True,
     )
     try:
-        assert proc.stdout.readline() == "importing torch\n", proc.stderr.read()
+        assert proc.stdout.readline() == "importing warp\n", proc.stderr.read()
         proc.send_signal(signal.SIGINT)
         _, stderr = proc.communicate(timeout=30)
     finally:
@@ -1522,39 +1543,59 @@ def test_ctrl_c_while_starting_exits_quietly_with_status_130(tmp_path, rng):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["in.ply"]
 
 
+def test_sigterm_while_starting_is_caught_too(tmp_path, rng):
+    """The command's signal policy is in place before its imports: SIGTERM then is one line and 143."""
+    src = write_ply(tmp_path / "in.ply", make_vertices(rng, 5))
+    proc = subprocess.Popen(
+        [sys.executable, "-c", SLOW_START_DRIVER, "rotate", src, tmp_path / "out.ply", *ROT_ARGS],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert proc.stdout.readline() == "importing warp\n", proc.stderr.read()
+        proc.send_signal(signal.SIGTERM)
+        _, stderr = proc.communicate(timeout=30)
+    finally:
+        proc.kill()
+        proc.wait()
+    one_error_line(stderr, r"^quatbatch: stopped by SIGTERM while starting; nothing was written$")
+    assert proc.returncode == 128 + signal.SIGTERM
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["in.ply"]
+
+
 def test_ctrl_c_while_starting_in_process(monkeypatch, capfd):
-    """The same in this process: the launcher's import step interrupted."""
-    import _quatbatch_cli
+    """The same in this process: a real SIGINT while the command imports its libraries."""
 
     def interrupted():
-        raise KeyboardInterrupt
+        signal.raise_signal(signal.SIGINT)
+        time.sleep(0)  # the handler runs here at the latest
 
-    monkeypatch.setattr(_quatbatch_cli, "_import_command", interrupted)
+    monkeypatch.setattr(cli, "_import_libraries", interrupted)
     capfd.readouterr()
     try:
-        status = _quatbatch_cli.main(["rotate", "in.ply", "out.ply", *ROT_ARGS])
-    except KeyboardInterrupt:  # uncaught, it would stop the whole test session
-        pytest.fail("the KeyboardInterrupt went through the launcher")
+        status = run_cli("rotate", "in.ply", "out.ply", *ROT_ARGS)
+    except BaseException as e:  # uncaught, it would stop the whole test session
+        pytest.fail(f"{type(e).__name__} went through cli.main")
     assert status == 130
     one_error_line(capfd.readouterr().err, r"^quatbatch: stopped by SIGINT while starting; nothing was written$")
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
 
 
 def test_ctrl_c_while_starting_that_a_library_swallows(monkeypatch, capfd):
     """torch's C code imports numpy and clears whatever error that raises: a Ctrl-C at that
-    moment was lost and the command ran on (exit 0). The launcher remembers it and stops."""
-    import _quatbatch_cli
+    moment was lost and the command ran on (exit 0). The command remembers it and stops."""
 
     def import_that_swallows():
         try:
             signal.raise_signal(signal.SIGINT)
             time.sleep(0)  # the handler runs here at the latest
-        except KeyboardInterrupt:
+        except BaseException:
             pass
-        return cli
 
-    monkeypatch.setattr(_quatbatch_cli, "_import_command", import_that_swallows)
+    monkeypatch.setattr(cli, "_import_libraries", import_that_swallows)
     capfd.readouterr()
-    assert _quatbatch_cli.main(["rotate", "in.ply", "out.ply", *ROT_ARGS]) == 130
+    assert run_cli("rotate", "in.ply", "out.ply", *ROT_ARGS) == 130
     one_error_line(capfd.readouterr().err, r"^quatbatch: stopped by SIGINT while starting; nothing was written$")
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
 
@@ -1601,15 +1642,77 @@ def test_console_script_on_a_binary_ply(tmp_path, rng):
     assert_points(xyz(b["vertex"], ("nx", "ny", "nz")), expected(xyz(vertices, ("nx", "ny", "nz")), r, np.float32))
 
 
+#: a CPU run of the command in a fresh process, which then says whether torch was imported
+TORCH_PROBE = """
+import sys
+from quatbatch import cli
+status = cli.main(sys.argv[1:])
+print("torch imported" if "torch" in sys.modules else "no torch")
+sys.exit(status)
+"""
+
+
+def test_a_cpu_run_never_imports_torch(tmp_path, rng):
+    """The command rotates on quatbatch.numpy: on the CPU, torch is never imported (it would cost
+    1.5 s of a 1 s run), not for PLY, .npy, several files, nor for an error."""
+    ply_in = write_ply(tmp_path / "in.ply", make_vertices(rng, 50), faces=make_faces(rng, 5, 50))
+    np.save(tmp_path / "in.npy", rng.normal(size=(20, 3)).astype(np.float32))
+    runs = [
+        (["rotate", ply_in, tmp_path / "out.ply", *ROT_ARGS], 0),
+        (["rotate", tmp_path / "in.npy", tmp_path / "out.npy", "--euler-zxz", "1,2,3", "--frame"], 0),
+        (["rotate", ply_in, tmp_path / "in.npy", "--out-dir", tmp_path / "dir", "--axis-angle", "0,0,1,1"], 0),
+        (["rotate", tmp_path / "missing.ply", tmp_path / "out2.ply", *ROT_ARGS], 1),
+    ]
+    for argv, status in runs:
+        result = subprocess.run(
+            [sys.executable, "-c", TORCH_PROBE, *map(str, argv)], capture_output=True, text=True, timeout=120
+        )
+        assert result.returncode == status, result.stderr
+        assert result.stdout == "no torch\n", (argv, result.stdout)
+    # the outputs are the rotation (against SciPy), so the probe ran the real command
+    out = plyfile.PlyData.read(str(tmp_path / "out.ply"))["vertex"]
+    vertices = plyfile.PlyData.read(str(ply_in))["vertex"]
+    assert_points(xyz(out), expected(xyz(vertices), ROT, np.float32))
+
+
+#: runs a command and prints its own peak resident set. A small process (python -S, ~10 MB) must
+#: start it: Linux carries the parent's resident set into a forked child's ru_maxrss, so a child
+#: of this test process (hundreds of MB, torch loaded) would report at least that much.
+RSS_LAUNCHER = """
+import os, subprocess, sys
+proc = subprocess.Popen(sys.argv[1:], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+_, status, usage = os.wait4(proc.pid, 0)
+err = proc.stderr.read().decode()
+print(os.waitstatus_to_exitcode(status), usage.ru_maxrss * 1024)
+sys.stderr.write(err)
+"""
+
+
 def _peak_rss_bytes(argv) -> int:
-    """Run a command and return its own peak resident set (``wait4`` gives one child's rusage)."""
-    proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    _, status, usage = os.wait4(proc.pid, 0)
-    stderr = proc.stderr.read().decode()
-    proc.stderr.close()
-    proc.returncode = os.waitstatus_to_exitcode(status)
-    assert proc.returncode == 0, stderr
-    return usage.ru_maxrss * 1024  # kilobytes on Linux
+    """Run a command and return its own peak resident set, through ``RSS_LAUNCHER``."""
+    result = subprocess.run(
+        [sys.executable, "-S", "-c", RSS_LAUNCHER, *map(str, argv)], capture_output=True, text=True, timeout=300
+    )
+    status, peak = map(int, result.stdout.split())
+    assert status == 0, result.stderr
+    return peak
+
+
+def test_the_launcher_reports_the_childs_own_peak_not_this_process():
+    ballast = np.ones(40_000_000)  # 320 MB in this process
+    assert _peak_rss_bytes([sys.executable, "-S", "-c", "pass"]) < 100e6
+    del ballast
+
+
+def test_peak_memory_stays_within_150_mb_of_a_bare_import(tmp_path):
+    """The issue's bound: a large run (2M points here; the chunk bounds memory, so 10M is the
+    same) peaks within 150 MB of ``python -c "import quatbatch.numpy"``, Warp's initialisation
+    (about 117 MB, which the bare import does not do) included."""
+    rng = np.random.default_rng(3)
+    src = write_ply(tmp_path / "in.ply", make_vertices(rng, 2_000_000, VERTEX_DTYPE[:3]))
+    bare = _peak_rss_bytes([sys.executable, "-c", "import quatbatch.numpy"])
+    run = _peak_rss_bytes([sys.executable, "-m", "quatbatch", "rotate", src, tmp_path / "out.ply", *ROT_ARGS, "-q"])
+    assert run - bare < 150e6, (bare, run)
 
 
 def test_peak_memory_is_bounded_by_the_chunk_not_the_file(tmp_path):
