@@ -1,4 +1,5 @@
-"""Conversions between quaternions and axis-angle, rotation matrices and ZXZ Euler angles.
+"""Conversions between quaternions and axis-angle, rotation vectors, rotation matrices, the 6D
+representation and ZXZ Euler angles (every other Euler sequence: ``euler.py``).
 
 Quaternion -> matrix lives in ``rotation.py`` beside the matrix rotation form that uses it.
 Degenerate input (a zero quaternion, a zero axis with a nonzero angle) gives NaN in its own
@@ -10,7 +11,8 @@ from typing import Any
 
 import warp as wp
 
-from .quaternion import length, nan_quaternion, norm, normalize, quaternion, vector_part
+from .elementary import sin_cos
+from .quaternion import length, nan_quaternion, norm, normalize, normalize_vjp, quaternion, vector_part
 
 
 @wp.func
@@ -131,14 +133,26 @@ def from_matrix_vjp(m: Any, g: Any):
     lam = wp.dot(q, n @ q)
     b = lam * wp.identity(n=4, dtype=type(lam)) - n + wp.outer(q, q)
     w = wp.inverse(b) @ (g - wp.dot(g, q) * q)
-    s = type(lam)(0.5) * (wp.outer(w, q) + wp.outer(q, w))
-    two = type(lam)(2.0)
+    return horn_matrix_transpose(type(lam)(0.5) * (wp.outer(w, q) + wp.outer(q, w)))
+
+
+@wp.func
+def horn_matrix_transpose(s: Any):
+    """The transpose of the linear map M -> N(M) (``horn_matrix``) applied to a symmetric 4x4 S:
+    the 3x3 matrix G with G : dM = S : N(dM) for every dM (the gradient of L = S : N(M))."""
+    two = type(s[0, 0])(2.0)
     return wp.matrix(
         s[0, 0] + s[1, 1] - s[2, 2] - s[3, 3], two * (s[1, 2] - s[0, 3]), two * (s[0, 2] + s[1, 3]),
         two * (s[0, 3] + s[1, 2]), s[0, 0] - s[1, 1] + s[2, 2] - s[3, 3], two * (s[2, 3] - s[0, 1]),
         two * (s[1, 3] - s[0, 2]), two * (s[0, 1] + s[2, 3]), s[0, 0] - s[1, 1] - s[2, 2] + s[3, 3],
         shape=(3, 3),
     )  # fmt: skip
+
+
+@wp.func
+def horn_matrix_vjp(m: Any, g: Any):
+    """N(M) is linear and symmetric in its entries' structure: dL/dM = N^T((G + G^T)/2)."""
+    return horn_matrix_transpose(type(g[0, 0])(0.5) * (g + wp.transpose(g)))
 
 
 @wp.func
@@ -190,3 +204,116 @@ def to_euler_zxz(q: Any):
         b = wp.atan2(y, x)
     theta = type(w)(2.0) * wp.atan2(norm(wp.vector(x, y)), norm(wp.vector(w, z)))
     return wp.vector(wrap_angle(a - b), theta, wrap_angle(a + b))
+
+
+# ---------------------------------------------------------------------------------------------
+# Rotation vectors (axis times angle): the exponential and logarithm maps, SciPy's conventions
+# ---------------------------------------------------------------------------------------------
+
+
+@wp.func
+def from_rotvec(v: Any):
+    """The unit quaternion (cos(t/2), sin(t/2) v/t) of the rotation vector v, t = |v| (SciPy's
+    from_rotvec: any length, w may be negative beyond t = pi). Below t = 0.01 both factors are
+    their Taylor series in t^2 = v.v (cos(t/2) = 1 - t^2/8 + t^4/384 - t^6/46080,
+    sin(t/2)/t = 1/2 - t^2/48 + t^4/3840 - t^6/645120: exact to rounding there), so no square
+    root is taken and the gradient at v = 0 is exact."""
+    t2 = wp.dot(v, v)
+    one = type(t2)(1.0)
+    half = type(t2)(0.5)
+    if t2 < type(t2)(1e-4):
+        w = one - t2 / type(t2)(8.0) * (one - t2 / type(t2)(48.0) * (one - t2 / type(t2)(120.0)))
+        k = half * (one - t2 / type(t2)(24.0) * (one - t2 / type(t2)(80.0) * (one - t2 / type(t2)(168.0))))
+        return quaternion(w, k * v)
+    t = length(v)
+    s, c = sin_cos(half * t)
+    return quaternion(c, (s / t) * v)
+
+
+@wp.func
+def canonical_sign(q: Any):
+    """-1 or 1, making s q canonical as SciPy's as_quat(canonical=True) is: w > 0, or w = 0 and
+    the first nonzero of x, y, z positive."""
+    zero = type(q[0])(0.0)
+    flip = q[0] < zero
+    if q[0] == zero:
+        flip = q[1] < zero or (q[1] == zero and (q[2] < zero or (q[2] == zero and q[3] < zero)))
+    return wp.where(flip, type(q[0])(-1.0), type(q[0])(1.0))
+
+
+@wp.func
+def to_rotvec(q: Any):
+    """The rotation vector (t u/|u|) of the rotation of q/|q|, angle t = 2 atan2(|u|, w) in
+    [0, pi] after making q canonical (``canonical_sign``; SciPy's as_rotvec), so an angle of
+    exactly pi gives SciPy's sign too. Where |u| < 0.01 w the factor t/|u| is its series
+    (2/w)(1 - x^2/3 + x^4/5 - x^6/7 + x^8/9) in x^2 = u.u/w^2 (no square root: the gradient at
+    the identity is exact); atan2 keeps the angle exact up to pi. NaN for q = 0."""
+    if norm(q) == type(q[0])(0.0):
+        return nan_vector3(q[0])
+    c = canonical_sign(q)
+    w = c * q[0]
+    u = c * vector_part(q)
+    s2 = wp.dot(u, u)
+    one = type(w)(1.0)
+    if s2 < type(w)(1e-4) * (w * w):
+        x2 = s2 / (w * w)
+        k = (type(w)(2.0) / w) * (
+            one - x2 * (one / type(w)(3.0) - x2 * (one / type(w)(5.0) - x2 * (one / type(w)(7.0) - x2 / type(w)(9.0))))
+        )
+        return k * u
+    s = length(u)
+    return (type(w)(2.0) * wp.atan2(s, w) / s) * u
+
+
+# ---------------------------------------------------------------------------------------------
+# The 6D representation (Zhou, Barnes, Lu, Yang, Li, "On the Continuity of Rotation
+# Representations in Neural Networks", CVPR 2019), in pytorch3d's row layout
+# ---------------------------------------------------------------------------------------------
+
+
+@wp.func
+def matrix_from_6d(x: Any):
+    """Gram-Schmidt on the two 3-vectors a1 = x[0:3], a2 = x[3:6]: b1 = a1/|a1|,
+    b2 = normalise(a2 - (b1.a2) b1), b3 = b1 x b2, returned as the rows of the matrix
+    (pytorch3d's rotation_6d_to_matrix). NaN where a1 = 0 or a2 is parallel to a1."""
+    a1 = wp.vector(x[0], x[1], x[2])
+    a2 = wp.vector(x[3], x[4], x[5])
+    b1 = normalize(a1)
+    b2 = normalize(a2 - wp.dot(b1, a2) * b1)
+    b3 = wp.cross(b1, b2)
+    return wp.matrix_from_rows(b1, b2, b3)
+
+
+@wp.func
+def matrix_from_6d_vjp(x: Any, g: Any):
+    """With G's rows g1, g2, g3 and c = a2 - (b1.a2) b1: b3 = b1 x b2 gives
+    dL/db1 = g1 + b2 x g3 and dL/db2 = g2 + g3 x b1; then dL/dc = normalize_vjp(c, dL/db2),
+    dL/da2 = dL/dc - (dL/dc.b1) b1, dL/db1 -= (b1.a2) dL/dc + (dL/dc.b1) a2, and
+    dL/da1 = normalize_vjp(a1, dL/db1)."""
+    a1 = wp.vector(x[0], x[1], x[2])
+    a2 = wp.vector(x[3], x[4], x[5])
+    b1 = normalize(a1)
+    c = a2 - wp.dot(b1, a2) * b1
+    b2 = normalize(c)
+    g1 = wp.vector(g[0, 0], g[0, 1], g[0, 2])
+    g2 = wp.vector(g[1, 0], g[1, 1], g[1, 2])
+    g3 = wp.vector(g[2, 0], g[2, 1], g[2, 2])
+    gc = normalize_vjp(c, g2 + wp.cross(g3, b1))
+    gb1 = g1 + wp.cross(b2, g3) - wp.dot(b1, a2) * gc - wp.dot(gc, b1) * a2
+    ga1 = normalize_vjp(a1, gb1)
+    ga2 = gc - wp.dot(gc, b1) * b1
+    return wp.vector(ga1[0], ga1[1], ga1[2], ga2[0], ga2[1], ga2[2])
+
+
+@wp.func
+def matrix_to_6d(m: Any):
+    """The first two rows of m, (m00, m01, m02, m10, m11, m12) (pytorch3d's
+    matrix_to_rotation_6d): the inverse of ``matrix_from_6d`` on rotation matrices."""
+    return wp.vector(m[0, 0], m[0, 1], m[0, 2], m[1, 0], m[1, 1], m[1, 2])
+
+
+@wp.func
+def matrix_to_6d_vjp(m: Any, g: Any):
+    """A selection: its transpose puts g back into the first two rows."""
+    zero = type(g[0])(0.0)
+    return wp.matrix(g[0], g[1], g[2], g[3], g[4], g[5], zero, zero, zero, shape=(3, 3))

@@ -1,4 +1,5 @@
-"""Conversions: axis-angle, rotation matrices, ZXZ Euler angles, and component orders.
+"""Conversions: axis-angle, rotation vectors, rotation matrices, the 6D representation, ZXZ Euler
+angles (every other sequence: ``_euler``), and component orders.
 
 Convention: quaternions ``(..., 4)`` scalar first ``(w, x, y, z)``; matrices ``(..., 3, 3)``
 acting on column vectors; angles in radians.
@@ -7,7 +8,7 @@ acting on column vectors; angles in radians.
 from __future__ import annotations
 
 from quatbatch.kernels import conversion, quaternion, rotation
-from quatbatch.kernels.types import MAT33, QUAT, SCALAR, VEC3
+from quatbatch.kernels.types import MAT33, QUAT, SCALAR, VEC3, VEC6
 
 from ._op import Op, declare
 from ._public import flag, public
@@ -51,6 +52,22 @@ FROM_EULER_ZXZ = declare(
 
 
 TO_EULER_ZXZ = declare(Op("to_euler_zxz", (("q", QUAT),), (VEC3,), conversion.to_euler_zxz))
+
+
+FROM_ROTVEC = declare(Op("from_rotvec", (("rotvec", VEC3),), (QUAT,), conversion.from_rotvec))
+
+
+TO_ROTVEC = declare(Op("to_rotvec", (("q", QUAT),), (VEC3,), conversion.to_rotvec))
+
+
+MATRIX_FROM_6D = declare(
+    Op("matrix_from_6d", (("x", VEC6),), (MAT33,), conversion.matrix_from_6d, conversion.matrix_from_6d_vjp)
+)
+
+
+MATRIX_TO_6D = declare(
+    Op("matrix_to_6d", (("matrix", MAT33),), (VEC6,), conversion.matrix_to_6d, conversion.matrix_to_6d_vjp)
+)
 
 
 WXYZ_TO_XYZW = declare(
@@ -105,6 +122,100 @@ def to_axis_angle(front, q, *, out=None):
 
 
 @public
+def from_rotvec(front, rotvec, *, out=None):
+    """The rotation of a rotation vector (axis times angle, radians), as SciPy's
+    ``Rotation.from_rotvec``: the exponential map ``(cos(t/2), sin(t/2) v/t)`` with ``t = ||v||``.
+
+    Exact near zero (below ``t = 0.01`` both factors are their Taylor series in ``t^2``, so the
+    value and the gradient at ``v = 0`` are exact: the identity, with ``dq/dv = I/2``) and at every
+    larger angle; any length is accepted (beyond ``t = pi`` the scalar part is negative, as
+    SciPy's).
+
+    Args:
+        rotvec: ``(..., 3)`` float {array}, the rotation axis times the angle in radians.
+        out: a contiguous ``(..., 4)`` {array} to write into.
+
+    Returns:
+        ``(..., 4)`` unit quaternion {array}, scalar first ``(w, x, y, z)``.
+
+    Raises:
+        ValueError: a last dimension other than 3.
+        TypeError: a non-float dtype.
+    """
+    return front.run(FROM_ROTVEC, (rotvec,), out)
+
+
+@public
+def to_rotvec(front, q, *, out=None):
+    """The rotation vector (axis times angle) of the rotation of ``q/||q||``, as SciPy's
+    ``Rotation.as_rotvec``: the logarithm map, angle in ``[0, pi]``.
+
+    ``q`` is first made canonical (``w > 0``, or ``w = 0`` and the first nonzero of ``x, y, z``
+    positive, SciPy's rule, which also fixes the sign at exactly ``pi``); then
+    ``v = 2 atan2(||u||, w) u/||u||`` for ``q = (w, u)``, with the factor's series in
+    ``||u||^2/w^2`` near the identity. Exact at every angle: near zero, at ``1e-8``, and near ``pi``
+    (atan2, not acos). ``from_rotvec(to_rotvec(q))`` is ``+-q/||q||``.
+
+    Args:
+        q: ``(..., 4)`` float {array}, scalar first ``(w, x, y, z)``; any nonzero length.
+        out: a contiguous ``(..., 3)`` {array} to write into.
+
+    Returns:
+        ``(..., 3)`` {array}; NaN in rows where ``q`` is zero.
+
+    Raises:
+        ValueError: a last dimension other than 4.
+        TypeError: a non-float dtype.
+    """
+    return front.run(TO_ROTVEC, (q,), out)
+
+
+@public
+def matrix_from_6d(front, x, *, out=None):
+    """The rotation matrix of a 6D rotation representation (Zhou et al., "On the Continuity of
+    Rotation Representations in Neural Networks", CVPR 2019), in pytorch3d's row layout
+    (``rotation_6d_to_matrix``): Gram-Schmidt on ``a1 = x[..., :3]`` and ``a2 = x[..., 3:]``::
+
+        b1 = a1/||a1||,  b2 = normalise(a2 - (b1.a2) b1),  b3 = b1 x b2,  R = rows (b1, b2, b3)
+
+    The map is continuous and onto the rotations, which makes it a good output for a network.
+
+    Args:
+        x: ``(..., 6)`` float {array}: two 3-vectors, any lengths, not parallel.
+        out: a contiguous ``(..., 3, 3)`` {array} to write into.
+
+    Returns:
+        ``(..., 3, 3)`` rotation matrix {array} (acting on column vectors); NaN in rows where
+        ``a1`` is zero or ``a2`` is parallel to it (pytorch3d clamps those to a wrong finite
+        matrix instead).
+
+    Raises:
+        ValueError: a last dimension other than 6.
+        TypeError: a non-float dtype.
+    """
+    return front.run(MATRIX_FROM_6D, (x,), out)
+
+
+@public
+def matrix_to_6d(front, matrix, *, out=None):
+    """The 6D representation of a rotation matrix: its first two rows, flattened (pytorch3d's
+    ``matrix_to_rotation_6d``), so ``matrix_from_6d(matrix_to_6d(R)) == R`` for a rotation ``R``.
+
+    Args:
+        matrix: ``(..., 3, 3)`` float {array}.
+        out: a contiguous ``(..., 6)`` {array} to write into.
+
+    Returns:
+        ``(..., 6)`` {array} ``(R00, R01, R02, R10, R11, R12)``.
+
+    Raises:
+        ValueError: trailing dimensions other than (3, 3).
+        TypeError: a non-float dtype.
+    """
+    return front.run(MATRIX_TO_6D, (matrix,), out)
+
+
+@public
 def to_matrix(front, q, *, assume_unit=False, out=None):
     """The note's rotation matrix of ``q``, acting on column vectors.
 
@@ -153,7 +264,8 @@ def from_matrix(front, matrix, *, out=None):
 @public
 def from_euler_zxz(front, phi, theta, psi, *, out=None):
     """The note's Euler formula: ``phi`` about Z, then ``theta`` about X, then ``psi`` about Z,
-    all about the fixed axes (SciPy's extrinsic ``"zxz"`` with the angles in that order)::
+    all about the fixed axes (SciPy's extrinsic ``"zxz"`` with the angles in that order; the same
+    rotation as ``from_euler(stack([phi, theta, psi], -1), "zxz")``)::
 
         r = cos(t/2) cos(p/2 + s/2) + sin(t/2) cos(p/2 - s/2) i
             + sin(t/2) sin(s/2 - p/2) j + cos(t/2) sin(p/2 + s/2) k
