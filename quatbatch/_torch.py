@@ -685,6 +685,58 @@ class TorchFront:
         dtype = like.dtype if like.dtype.is_floating_point else torch.float64
         return torch.tensor(float(value), dtype=dtype, device=like.device)
 
+    # --- array operations the templates of reductions need (quatbatch._averaging) ------------
+
+    @staticmethod
+    def sum_axis(x: torch.Tensor, axis: int) -> torch.Tensor:
+        """``x`` summed over one axis (differentiable; an empty axis sums to zeros)."""
+        return x.sum(axis)
+
+    @staticmethod
+    def nonnegative(name: str, x: torch.Tensor) -> torch.Tensor:
+        """``x`` itself, or a ValueError naming ``name`` and quoting its smallest entry if one is
+        negative. Where values cannot be read without breaking the trace (``torch.compile``,
+        ``torch.func`` transforms, meta tensors) negative entries become NaN instead, so the sets
+        they enter come out NaN (SciPy's rule under jit)."""
+        if torch.compiler.is_compiling() or _functorch_active() or x.is_meta:
+            return torch.where(x < 0, torch.full_like(x, math.nan), x)
+        if x.numel() and bool((x < 0).any()):
+            raise ValueError(f"Expected `{name}` to be non-negative, got a smallest value of {float(x.min()):g}.")
+        return x
+
+    @staticmethod
+    def top_eigenvector(a: torch.Tensor) -> torch.Tensor:
+        """The unit eigenvector of the largest eigenvalue of each symmetric matrix ``a[..., :, :]``
+        (``torch.linalg.eigh``), ``(...)`` + ``(n,)``, with a deterministic sign: the first nonzero
+        component positive (for a quaternion, SciPy's canonical form, ``w > 0`` where ``w != 0``).
+        NaN where ``a`` has a non-finite entry or is all zeros; those rows are replaced by the
+        identity before the solve, so nothing raises.
+
+        Differentiable (backward, forward mode, vmap, compile) where the top eigenvalue is simple:
+        eigh runs without gradient and the result is re-attached to ``a`` through first-order
+        perturbation theory, ``dv = (lambda I - A)^+ dA v`` with the pseudo-inverse
+        ``sum_i v_i v_i^T / (lambda - lambda_i)`` over the other eigenpairs. This differs from
+        differentiating eigh itself, whose backward divides by every eigenvalue gap and so gives
+        NaN whenever two of the *other* eigenvalues coincide (the mean of identical rotations,
+        noise-free alignment), although the top eigenvector's derivative is well defined there.
+        Where the top eigenvalue is not simple the answer is not unique and the gradient has no
+        meaning (zero where the gap is exactly zero, huge near it)."""
+        with torch.no_grad():
+            d = a.detach()
+            bad = ~torch.isfinite(d).all(-1).all(-1) | (d == 0).all(-1).all(-1)
+            eye = torch.eye(d.shape[-1], dtype=d.dtype, device=d.device)
+            lam, vec = torch.linalg.eigh(torch.where(bad[..., None, None], eye, d))
+            v = vec[..., -1]
+            first = v.gather(-1, (v != 0).to(torch.int8).argmax(-1, keepdim=True))
+            v = v * torch.where(first < 0, -1.0, 1.0).to(v.dtype)
+            gap = lam[..., -1:] - lam[..., :-1]
+            inverse_gap = torch.where(gap > 0, 1 / gap, torch.zeros_like(gap))
+            inverse_gap = torch.where(torch.isfinite(inverse_gap), inverse_gap, torch.zeros_like(gap))
+            others = vec[..., :-1]
+            pinv = (others * inverse_gap[..., None, :]) @ others.mT
+        v = v + (pinv @ ((a - d) @ v[..., None]))[..., 0]
+        return torch.where(bad[..., None], torch.full_like(v, math.nan), v)
+
 
 def _is_real(value) -> bool:
     import numbers
