@@ -1,11 +1,23 @@
 """quatbatch.kernels: the Warp layer (no torch import).
 
-``quaternion``, ``rotation`` and ``conversion`` hold the note's formulas and their gradients,
-each once, as ``@wp.func``; ``engine`` renders the one thin kernel shape that applies any of them
-to a batch; ``types`` names the value kinds and their flat loads and stores; ``factory`` builds
-each kernel once.
+``quaternion``, ``rotation``, ``conversion``, ``euler``, ``interpolation`` and ``averaging`` hold
+the formulas and their gradients, each once, as ``@wp.func``; ``elementary`` the branch-free
+polynomial trigonometry the hot ones use; ``engine`` renders the one thin kernel shape that applies
+any of them to a batch; ``types`` names the value kinds and their flat loads and stores;
+``factory`` builds each kernel once.
 """
 
-from . import conversion, engine, factory, quaternion, rotation, types
+from . import averaging, conversion, elementary, engine, euler, factory, interpolation, quaternion, rotation, types
 
-__all__ = ["conversion", "engine", "factory", "quaternion", "rotation", "types"]
+__all__ = [
+    "averaging",
+    "conversion",
+    "elementary",
+    "engine",
+    "euler",
+    "factory",
+    "interpolation",
+    "quaternion",
+    "rotation",
+    "types",
+]

@@ -275,13 +275,16 @@ def to_rotvec(q: Any):
 def matrix_from_6d(x: Any):
     """Gram-Schmidt on the two 3-vectors a1 = x[0:3], a2 = x[3:6]: b1 = a1/|a1|,
     b2 = normalise(a2 - (b1.a2) b1), b3 = b1 x b2, returned as the rows of the matrix
-    (pytorch3d's rotation_6d_to_matrix). NaN where a1 = 0 or a2 is parallel to a1."""
+    (pytorch3d's rotation_6d_to_matrix). NaN where a1 = 0 or a2 - (b1.a2) b1 = 0 (a2 = 0, or a
+    multiple of a1 with no rounding left); ill-conditioned as a2 nears the direction of a1."""
     a1 = wp.vector(x[0], x[1], x[2])
     a2 = wp.vector(x[3], x[4], x[5])
     b1 = normalize(a1)
-    b2 = normalize(a2 - wp.dot(b1, a2) * b1)
-    b3 = wp.cross(b1, b2)
-    return wp.matrix_from_rows(b1, b2, b3)
+    c = a2 - wp.dot(b1, a2) * b1
+    if not (length(c) > type(x[0])(0.0)):  # also where b1 is NaN: the whole matrix, not two rows
+        return wp.identity(n=3, dtype=type(x[0])) * type(x[0])(wp.nan)
+    b2 = normalize(c)
+    return wp.matrix_from_rows(b1, b2, wp.cross(b1, b2))
 
 
 @wp.func

@@ -13,9 +13,12 @@ two general formulas written here once each: the product of three elementary qua
 shapes, Tait-Bryan ``ijk`` and proper Euler ``iji``) and the angle extraction of Bernardes and
 Viollet, "Quaternion to Euler angles conversion: A direct, general and computationally
 efficient method", PLoS ONE 17(11), 2022 (SciPy's ``as_euler``). At gimbal lock (the middle angle
-within 1e-7 of 0 or pi) the third angle is 0 and the first takes the whole rotation, as in SciPy;
-no warning is issued. Angles: the outer two in (-pi, pi] (SciPy: [-pi, pi], the same angles but
-for -pi), the middle one in [0, pi] (proper Euler) or [-pi/2, pi/2] (Tait-Bryan).
+0 or pi, to rounding) the third angle is 0 and the first takes the whole rotation, as in SciPy;
+no warning is issued. SciPy's lock extends to 1e-7 rad from it, where setting the third angle to 0
+moves the rotation by up to that much; here the lock is 8 ulps wide, so the angles reproduce the
+rotation to rounding everywhere (between 8 ulps and 1e-7 from the lock they differ from SciPy's).
+Angles: the outer two in (-pi, pi] (SciPy: [-pi, pi], the same angles but for -pi), the middle
+one in [0, pi] (proper Euler) or [-pi/2, pi/2] (Tait-Bryan).
 
 Sequence strings are validated by the caller (``quatbatch._euler``); here they are trusted.
 """
@@ -34,8 +37,11 @@ from .quaternion import length, norm_squared
 #: the index of each axis letter
 AXES = {"x": 0, "y": 1, "z": 2}
 
-#: SciPy's threshold on the middle angle (0 or pi away) below which the sequence is at gimbal lock
-GIMBAL_LOCK = 1e-7
+#: how close (radians) the middle angle must be to 0 or pi for the sequence to be at gimbal lock:
+#: 8 ulps of 1 in float32 (2^-20) and float64 (2^-49), within which dropping the third angle moves
+#: the rotation by no more than rounding does (SciPy's 1e-7 moves it by up to 1e-7)
+GIMBAL_LOCK_FLOAT32 = 9.5367431640625e-07
+GIMBAL_LOCK_FLOAT64 = 1.7763568394002505e-15
 
 
 def parity(i: int, j: int, k: int) -> int:
@@ -166,11 +172,14 @@ def euler_funcs(seq: str) -> tuple[Any, Any]:
 def euler_parts(a: Any, b: Any, c: Any, d: Any):
     """Bernardes and Viollet's step 2 (SciPy's ``_get_angles``), from the permuted components:
     the middle angle 2 atan2(|(c, d)|, |(a, b)|), the half sum and half difference of the outer
-    two, atan2(b, a) and atan2(d, c), and the lock: 0, or 1 (2) where the middle angle is within
-    1e-7 of 0 (pi), SciPy's gimbal lock, where only the half sum (difference) is determined. Each
-    atan2 is taken only off the origin (a constant 0 there), so no gradient is NaN."""
+    two, atan2(b, a) and atan2(d, c), and the lock: 0, or 1 (2) where the middle angle is 0 (pi)
+    to within ``GIMBAL_LOCK_*``, where only the half sum (difference) matters. Each atan2 is taken
+    only off the origin (a constant 0 there), so no gradient is NaN."""
     zero = type(a)(0.0)
-    eps = type(a)(GIMBAL_LOCK)
+    one = type(a)(1.0)
+    # the dtype's threshold: float32 is the type in which 1 + 1e-10 rounds to 1
+    float32 = one + type(a)(1e-10) == one
+    eps = wp.where(float32, type(a)(wp.static(GIMBAL_LOCK_FLOAT32)), type(a)(wp.static(GIMBAL_LOCK_FLOAT64)))
     r_ab = length(wp.vector(a, b))
     r_cd = length(wp.vector(c, d))
     middle = type(a)(2.0) * wp.atan2(r_cd, r_ab)

@@ -22,7 +22,6 @@ from quatbatch.kernels import averaging, conversion
 from quatbatch.kernels.types import MAT33, MAT44, QUAT, SCALAR, VEC3
 
 from ._op import Op, declare
-from ._plan import broadcast_shapes
 from ._public import public
 
 MEAN_TERMS = declare(
@@ -71,17 +70,12 @@ def _set_of(front, name: str, value, size: int):
     return a
 
 
-def _weights(front, weights, batch: tuple, names: str, like):
-    """1 (every element alike), or the weights checked: an array broadcasting to ``batch`` (the
-    set's batch shape, ``(..., N)``), with no negative entry."""
+def _weights(front, weights, like):
+    """1 (every element alike), or the weights checked: an array with no negative entry (its shape
+    broadcasts against the set's batch in the term op, whose error names both)."""
     if weights is None:
         return front.number("weights", 1.0, like)
-    w = front.array("weights", weights)
-    if broadcast_shapes([(names, batch), ("weights", tuple(w.shape))]) != batch:
-        raise ValueError(
-            f"Expected `weights` to broadcast to the batch {batch} of {names}, got shape {tuple(w.shape)}."
-        )
-    return front.nonnegative("weights", w)
+    return front.nonnegative("weights", front.array("weights", weights))
 
 
 @public
@@ -100,19 +94,21 @@ def mean(front, q, weights=None):
     Args:
         q: ``(..., N, 4)`` float {array}, scalar first ``(w, x, y, z)``: sets of N rotations along
             the second-last dimension, any nonzero lengths.
-        weights: None (all 1), or a non-negative ``(..., N)`` float {array} of ``q``'s dtype that
-            broadcasts to ``q``'s batch ``q.shape[:-1]``.
+        weights: None (all 1), or a non-negative ``(..., N)`` float {array} of ``q``'s dtype; its
+            shape broadcasts against ``q.shape[:-1]`` (one weight per rotation, one set of weights
+            for a batch of sets, or several weightings of one set).
 
     Returns:
-        ``(...)`` + ``(4,)`` unit quaternion {array}, made canonical (``w > 0``, or ``w = 0`` and the
-        first nonzero component positive); NaN for a set with a zero quaternion, with a non-finite
-        entry, or of zero total weight (an empty set too).
+        ``broadcast(q.shape[:-2], weights.shape[:-1]) + (4,)`` unit quaternion {array}, made
+        canonical (``w > 0``, or ``w = 0`` and the first nonzero component positive); NaN for a
+        set with a zero quaternion, with a non-finite entry, or of zero total weight (an empty set
+        too).
 
     Raises:
-        ValueError: ``q`` without a set dimension or of a last dimension other than 4, weights that
-            do not broadcast to ``q.shape[:-1]`` or have a negative entry (under ``torch.compile``
-            and ``torch.func`` transforms the values cannot be read, so a negative weight gives NaN
-            in its set instead, as SciPy does under jit).
+        ValueError: ``q`` without a set dimension or of a last dimension other than 4, weights
+            that do not broadcast against ``q.shape[:-1]`` or have a negative entry (under
+            ``torch.compile`` and ``torch.func`` transforms the values cannot be read, so a
+            negative weight gives NaN in its set instead, as SciPy does under jit).
         TypeError: non-float dtypes, or ``q`` and ``weights`` of different dtypes or devices.
 
     Example:
@@ -121,7 +117,7 @@ def mean(front, q, weights=None):
         {array}([0.9239, 0.0000, 0.0000, 0.3827])
     """
     q = _set_of(front, "q", q, 4)
-    w = _weights(front, weights, tuple(q.shape[:-1]), "`q`", q)
+    w = _weights(front, weights, q)
     terms = front.run(MEAN_TERMS, (q, w))
     return front.top_eigenvector(front.sum_axis(terms, -3))
 
@@ -143,11 +139,12 @@ def align(front, source, target, weights=None):
         source: ``(..., N, 3)`` float {array}: the vectors ``a_i`` to rotate, sets of N along the
             second-last dimension.
         target: ``(..., N, 3)`` float {array}: the vectors ``b_i`` to reach; batch shapes broadcast.
-        weights: None (all 1), or a non-negative ``(..., N)`` float {array} broadcasting to the
-            pairs' batch.
+        weights: None (all 1), or a non-negative ``(..., N)`` float {array}; the three batch
+            shapes broadcast.
 
     Returns:
-        ``(...)`` + ``(4,)`` unit quaternion {array}, canonical (``w > 0``, or ``w = 0`` and the first
+        ``(...)`` + ``(4,)`` unit quaternion {array} (the broadcast batch without its last, set
+        dimension), canonical (``w > 0``, or ``w = 0`` and the first
         nonzero component positive); NaN for a set with a non-finite entry or where every
         weighted pair is zero.
 
@@ -164,7 +161,6 @@ def align(front, source, target, weights=None):
     """
     source = _set_of(front, "source", source, 3)
     target = _set_of(front, "target", target, 3)
-    batch = broadcast_shapes([("source", tuple(source.shape[:-1])), ("target", tuple(target.shape[:-1]))])
-    w = _weights(front, weights, batch, "`source` and `target`", source)
+    w = _weights(front, weights, source)
     m = front.sum_axis(front.run(ALIGN_TERMS, (source, target, w)), -3)
     return front.top_eigenvector(front.run(HORN_MATRIX, (m,)))

@@ -186,8 +186,9 @@ def matrix_from_6d(front, x, *, out=None):
 
     Returns:
         ``(..., 3, 3)`` rotation matrix {array} (acting on column vectors); NaN in rows where
-        ``a1`` is zero or ``a2`` is parallel to it (pytorch3d clamps those to a wrong finite
-        matrix instead).
+        ``a1`` is zero or ``a2 - (b1.a2) b1`` is (``a2`` zero, or a multiple of ``a1`` exactly;
+        pytorch3d clamps those to a finite matrix that is not a rotation). As ``a2`` nears the
+        direction of ``a1`` the matrix becomes ill-conditioned, in pytorch3d's formula too.
 
     Raises:
         ValueError: a last dimension other than 6.

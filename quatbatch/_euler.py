@@ -120,10 +120,12 @@ def to_euler(front, q, seq, *, degrees=False, out=None):
 
     Ranges: the first and third angles in ``(-pi, pi]``; the second in ``[0, pi]`` for proper
     Euler sequences (first and last letters equal) and ``[-pi/2, pi/2]`` for Tait-Bryan ones. At
-    gimbal lock (the second angle within 1e-7 of the ends of its range for proper sequences, or of
-    ``+-pi/2``) only a combination of the other two is determined: the third is set to 0 and the
-    first carries the rotation, as SciPy does, so the angles still reproduce it exactly. No warning
-    is issued (SciPy warns once per call).
+    gimbal lock (the second angle at an end of its range, to rounding: within 8 ulps) only a
+    combination of the other two is determined: the third is set to 0 and the first carries the
+    rotation, as SciPy does, and the angles reproduce the rotation exactly. No warning is issued
+    (SciPy warns once per call). SciPy's lock is wider, 1e-7 rad, and there its angles move the
+    rotation by up to that much; quatbatch's angles reproduce it to rounding at every angle, so
+    within 1e-7 of a lock (but not at it) they differ from SciPy's.
 
     Args:
         q: ``(..., 4)`` float {array}, scalar first ``(w, x, y, z)``; any nonzero length.

@@ -5,6 +5,7 @@ import torch
 from conftest import DEVICES, METHODS
 
 import quatbatch as qb
+import quatbatch._api  # declares every op before OPS is read below (quatbatch loads it lazily)
 from quatbatch import _op, _torch
 
 
