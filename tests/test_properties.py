@@ -143,6 +143,98 @@ ROTATION_MATRIX = Domain("rotation_matrix", ("rotation",), _draw_matrix, constan
 MATRIX = Domain("matrix", ("rotation", "general"), _draw_matrix)
 
 
+#: the Euler sequences the table's Euler entries draw from (a Tait-Bryan, a proper Euler and an
+#: intrinsic one: every sequence against SciPy is tests/test_euler.py's business)
+EULER_SEQUENCES = ("xyz", "ZXZ", "yzy")
+
+
+def _draw_quat_any_euler(rng, shape, regime):
+    # rotations away from gimbal lock (the middle angle 0.2 from it) in every one of
+    # EULER_SEQUENCES, where the angles are unique and conditioned
+    n = _rows(shape, 1)
+    kept = np.zeros((0, 4))
+    while len(kept) < n:
+        q = Rotation.random(4 * n + 8, random_state=rng).as_quat(scalar_first=True)
+        ok = np.ones(len(q), dtype=bool)
+        for seq in EULER_SEQUENCES:
+            middle = Rotation.from_quat(q, scalar_first=True).as_euler(seq)[:, 1]
+            lo, hi = (0.0, np.pi) if seq[0].lower() == seq[2].lower() else (-np.pi / 2, np.pi / 2)
+            ok &= (middle > lo + 0.2) & (middle < hi - 0.2)
+        kept = np.concatenate([kept, q[ok]])
+    q = kept[:n] * rng.choice([-1.0, 1.0], size=(n, 1))
+    if regime == "non_unit":
+        q = q * np.exp(rng.uniform(np.log(1e-2), np.log(1e2), size=(n, 1)))
+    return q.reshape(shape)
+
+
+def _draw_rotvec(rng, shape, regime):
+    axis = rng.normal(size=shape)
+    axis = axis / np.maximum(np.linalg.norm(axis, axis=-1, keepdims=True), 1e-3)
+    if regime == "small":  # the series below 0.01, down to 1e-9
+        length = np.exp(rng.uniform(np.log(1e-9), np.log(1e-2), size=shape[:-1] + (1,)))
+    elif regime == "near_pi":
+        length = np.pi + rng.uniform(-1e-6, 1e-6, size=shape[:-1] + (1,))
+    else:
+        length = rng.uniform(0.0, 2 * np.pi, size=shape[:-1] + (1,))
+    return axis * length
+
+
+def _draw_6d(rng, shape, regime):
+    # two 3-vectors at least 45 degrees apart (Gram-Schmidt is ill-conditioned as they align)
+    n = _rows(shape, 1)
+    frame = Rotation.random(n, random_state=rng).as_matrix() if n else np.zeros((0, 3, 3))
+    a1 = frame[:, 0] * rng.uniform(0.5, 2, size=(n, 1))
+    a2 = (frame[:, 1] + rng.uniform(-1, 1, size=(n, 1)) * frame[:, 0]) * rng.uniform(0.5, 2, size=(n, 1))
+    return np.concatenate([a1, a2], -1).reshape(shape)
+
+
+def _draw_fraction(rng, shape, regime):
+    return rng.uniform(0, 1, size=shape) if regime == "inside" else rng.uniform(-1, 2, size=shape)
+
+
+def _draw_quat_set(rng, shape, regime):
+    # sets (the second-last dimension) of rotations within ~0.5 rad of a centre per set, any sign
+    # and length: Markley's matrix keeps a clear top eigenvalue (a well-conditioned mean)
+    n = _rows(shape, 1)
+    if n == 0:
+        return np.zeros(shape)
+    sets = n // shape[-2]
+    centre = np.repeat(quaternions(rng, sets), shape[-2], axis=0)
+    if regime == "identity":
+        centre = np.tile([1.0, 0, 0, 0], (n, 1))
+    noise = Rotation.from_rotvec(rng.normal(scale=0.5, size=(n, 3)))
+    q = (Rotation.from_quat(centre, scalar_first=True) * noise).as_quat(scalar_first=True)
+    q = q * rng.choice([-1.0, 1.0], size=(n, 1))
+    if regime == "non_unit":
+        q = q * np.exp(rng.uniform(np.log(1e-2), np.log(1e2), size=(n, 1)))
+    return q.reshape(shape)
+
+
+def _draw_weights(rng, shape, regime):
+    return rng.uniform(0.1, 2.0, size=shape)
+
+
+def _draw_frame(rng, shape, regime):
+    # a set of three vectors: the rows of a rotation matrix, each scaled by [0.5, 2]; source and
+    # target sets of this kind give a cross-covariance with positive determinant and singular
+    # values apart from 0, so Horn's top eigenvalue is simple (a unique, conditioned alignment)
+    n = _rows(shape, 2)
+    m = Rotation.random(n, random_state=rng).as_matrix() if n else np.zeros((0, 3, 3))
+    return (m * rng.uniform(0.5, 2.0, size=(n, 3, 1))).reshape(shape)
+
+
+QUAT_ANY_EULER = Domain(
+    "quat_any_euler", ("unit", "non_unit"), _draw_quat_any_euler, unit=frozenset({"unit"}), quaternion=True
+)
+EULER_ANGLES = Domain("euler_angles", ("any", "small"), lambda rng, shape, regime: _draw_angle(rng, shape, regime))
+ROTVEC = Domain("rotvec", ("any", "small", "near_pi"), _draw_rotvec)
+SIX_D = Domain("six_d", ("general",), _draw_6d, constant_element=False)
+FRACTION = Domain("fraction", ("inside", "extrapolate"), _draw_fraction)
+QUAT_SET = Domain("quat_set", ("cluster", "identity", "non_unit"), _draw_quat_set, quaternion=True)
+WEIGHTS = Domain("weights", ("positive",), _draw_weights)
+FRAME = Domain("frame", ("scaled_rows",), _draw_frame, constant_element=False)
+
+
 # -------------------------------------------------------------------------------------------
 # Float64 references: numpy formulas and SciPy's Rotation (scalar_first=True), independent of
 # quatbatch. Each gets its operands already broadcast to one batch shape, and the keywords the
@@ -216,6 +308,85 @@ def _ref_to_euler_zxz(q):
     return (_scipy(q).as_euler("zxz").reshape(batch + (3,)),)
 
 
+def _unit(q):
+    return q / np.linalg.norm(q, axis=-1, keepdims=True)
+
+
+def _ref_slerp(q0, q1, s):
+    # r0 exp(s log(r0^-1 r1)): the geodesic along the shorter arc (rotvec angles lie in [0, pi])
+    batch = s.shape
+    if math.prod(batch) == 0:
+        return (np.zeros(batch + (4,)),)
+    r0, r1 = _scipy(q0), _scipy(q1)
+    rel = (r0.inv() * r1).as_rotvec()
+    return ((r0 * Rotation.from_rotvec(s.reshape(-1, 1) * rel)).as_quat(scalar_first=True).reshape(batch + (4,)),)
+
+
+def _ref_nlerp(q0, q1, s):
+    u0, u1 = _unit(q0), _unit(q1)
+    u1 = u1 * np.where(np.sum(u0 * u1, -1, keepdims=True) < 0, -1.0, 1.0)
+    return (_unit((1 - s)[..., None] * u0 + s[..., None] * u1),)
+
+
+def _ref_interpolate_poses(q0, t0, q1, t1, s):
+    return _ref_slerp(q0, q1, s)[0], (1 - s)[..., None] * t0 + s[..., None] * t1
+
+
+def _ref_from_euler(angles, seq="xyz", degrees=False):
+    batch = angles.shape[:-1]
+    if math.prod(batch) == 0:
+        return (np.zeros(batch + (4,)),)
+    r = Rotation.from_euler(seq, angles.reshape(-1, 3), degrees=degrees)
+    return (r.as_quat(scalar_first=True).reshape(batch + (4,)),)
+
+
+def _ref_to_euler(q, seq="xyz"):
+    batch = q.shape[:-1]
+    if math.prod(batch) == 0:
+        return (np.zeros(batch + (3,)),)
+    return (_scipy(q).as_euler(seq).reshape(batch + (3,)),)
+
+
+def _ref_from_rotvec(v):
+    batch = v.shape[:-1]
+    if math.prod(batch) == 0:
+        return (np.zeros(batch + (4,)),)
+    return (Rotation.from_rotvec(v.reshape(-1, 3)).as_quat(scalar_first=True).reshape(batch + (4,)),)
+
+
+def _ref_to_rotvec(q):
+    batch = q.shape[:-1]
+    if math.prod(batch) == 0:
+        return (np.zeros(batch + (3,)),)
+    return (_scipy(q).as_rotvec().reshape(batch + (3,)),)
+
+
+def _ref_matrix_from_6d(x):
+    # pytorch3d's rotation_6d_to_matrix (Gram-Schmidt, the rows b1, b2, b3)
+    a1, a2 = x[..., :3], x[..., 3:]
+    b1 = _unit(a1)
+    b2 = _unit(a2 - np.sum(b1 * a2, -1, keepdims=True) * b1)
+    return (np.stack([b1, b2, np.cross(b1, b2)], -2),)
+
+
+def _ref_mean(q, w):
+    batch = q.shape[:-2]
+    if math.prod(batch) == 0:
+        return (np.zeros(batch + (4,)),)
+    flat, ws = q.reshape(-1, q.shape[-2], 4), w.reshape(-1, w.shape[-1])
+    out = [_scipy(s).mean(ws[i]).as_quat(scalar_first=True) for i, s in enumerate(flat)]
+    return (np.array(out).reshape(batch + (4,)),)
+
+
+def _ref_align(a, b, w):
+    batch = a.shape[:-2]
+    if math.prod(batch) == 0:
+        return (np.zeros(batch + (4,)),)
+    fa, fb, ws = a.reshape(-1, 3, 3), b.reshape(-1, 3, 3), w.reshape(-1, 3)
+    out = [Rotation.align_vectors(fb[i], fa[i], ws[i])[0].as_quat(scalar_first=True) for i in range(len(fa))]
+    return (np.array(out).reshape(batch + (4,)),)
+
+
 # Keys: where the representation is not unique, compare something that is.
 
 
@@ -237,6 +408,11 @@ def _axis_angle_key(axis, angle):
 def _angles_key(angles):
     """cos and sin of each angle: free of the 2 pi wrap at +-pi."""
     return (np.concatenate([np.cos(angles), np.sin(angles)], -1),)
+
+
+def _pose_key(q, t):
+    """(q q^T, t): a pose's rotation free of its sign."""
+    return _sign_free(q)[0], t
 
 
 # -------------------------------------------------------------------------------------------
@@ -294,6 +470,7 @@ class Op:
 Q = Operand("q", (4,), QUAT)
 V = Operand("points", (3,), POINTS)
 ROTATION_OPTIONS = {"method": (OMIT, *METHODS), "assume_unit": (False, True)}
+S_FRACTION = Operand("s", (), FRACTION)
 UNIT_ONLY = {"assume_unit": (True,)}
 CONJ = np.array([1.0, -1.0, -1.0, -1.0])
 
@@ -359,6 +536,80 @@ TABLE: tuple[Op, ...] = (
     Op("to_euler_zxz", (Operand("q", (4,), QUAT_EULER),), ((3,),), _ref_to_euler_zxz, key=_angles_key),
     Op("wxyz_to_xyzw", (Q,), ((4,),), lambda q: (q[..., [1, 2, 3, 0]],)),
     Op("xyzw_to_wxyz", (Q,), ((4,),), lambda q: (q[..., [3, 0, 1, 2]],)),
+    Op(
+        "slerp",
+        (Operand("q0", (4,), QUAT), Operand("q1", (4,), QUAT), S_FRACTION),
+        ((4,),),
+        _ref_slerp,
+        key=_sign_free,
+        out=True,
+        in_place="q0",
+    ),
+    Op(
+        "nlerp",
+        (Operand("q0", (4,), QUAT), Operand("q1", (4,), QUAT), S_FRACTION),
+        ((4,),),
+        _ref_nlerp,
+        key=_sign_free,
+        out=True,
+        in_place="q0",
+    ),
+    Op(
+        "interpolate_poses",
+        (
+            Operand("q0", (4,), QUAT),
+            Operand("t0", (3,), POINTS),
+            Operand("q1", (4,), QUAT),
+            Operand("t1", (3,), POINTS),
+            S_FRACTION,
+        ),
+        ((4,), (3,)),
+        _ref_interpolate_poses,
+        key=_pose_key,
+    ),
+    Op(
+        "from_euler",
+        (Operand("angles", (3,), EULER_ANGLES),),
+        ((4,),),
+        _ref_from_euler,
+        options={"seq": EULER_SEQUENCES, "degrees": (False, True)},
+        key=_sign_free,
+    ),
+    Op(
+        # degrees are left to tests/test_euler.py: the key (cos, sin) needs radians
+        "to_euler",
+        (Operand("q", (4,), QUAT_ANY_EULER),),
+        ((3,),),
+        _ref_to_euler,
+        options={"seq": EULER_SEQUENCES},
+        key=_angles_key,
+    ),
+    Op("from_rotvec", (Operand("rotvec", (3,), ROTVEC),), ((4,),), _ref_from_rotvec),
+    Op("to_rotvec", (Q,), ((3,),), _ref_to_rotvec),
+    Op("matrix_from_6d", (Operand("x", (6,), SIX_D),), ((3, 3),), _ref_matrix_from_6d),
+    Op(
+        "matrix_to_6d",
+        (Operand("matrix", (3, 3), MATRIX),),
+        ((6,),),
+        lambda m: (m[..., :2, :].reshape(m.shape[:-2] + (6,)),),
+    ),
+    Op(
+        # sets of 3 along the second-last dimension: the set is part of the operand's element
+        "mean",
+        (Operand("q", (3, 4), QUAT_SET), Operand("weights", (3,), WEIGHTS)),
+        ((4,),),
+        _ref_mean,
+        key=_sign_free,
+        factor={torch.float32: 10.0, torch.float64: 10.0},
+    ),
+    Op(
+        "align",
+        (Operand("source", (3, 3), FRAME), Operand("target", (3, 3), FRAME), Operand("weights", (3,), WEIGHTS)),
+        ((4,),),
+        _ref_align,
+        key=_sign_free,
+        factor={torch.float32: 10.0, torch.float64: 10.0},
+    ),
 )
 
 #: public names that take no tensors (constants, the sampler, thread settings)
