@@ -11,7 +11,7 @@ from typing import Any
 
 import warp as wp
 
-from .elementary import sin_cos
+from .elementary import arctan2, sin_cos
 from .quaternion import length, nan_quaternion, norm, normalize, normalize_vjp, quaternion, vector_part
 
 
@@ -170,13 +170,11 @@ def from_euler_zxz(phi: Any, theta: Any, psi: Any):
 
 @wp.func
 def wrap_angle(a: Any):
-    """a (in (-2 pi, 2 pi]) wrapped into (-pi, pi]."""
+    """a (in (-2 pi, 2 pi]) wrapped into (-pi, pi]. Selects, not branches: an early return in a
+    Warp function slows the whole CPU kernel around it (to_euler ran 3.5 times slower)."""
     pi = type(a)(wp.pi)
-    if a > pi:
-        return a - type(a)(2.0) * pi
-    if a <= -pi:
-        return a + type(a)(2.0) * pi
-    return a
+    two_pi = type(a)(2.0) * pi
+    return wp.where(a > pi, a - two_pi, wp.where(a <= -pi, a + two_pi, a))
 
 
 @wp.func
@@ -224,10 +222,12 @@ def from_rotvec(v: Any):
     if t2 < type(t2)(1e-4):
         w = one - t2 / type(t2)(8.0) * (one - t2 / type(t2)(48.0) * (one - t2 / type(t2)(120.0)))
         k = half * (one - t2 / type(t2)(24.0) * (one - t2 / type(t2)(80.0) * (one - t2 / type(t2)(168.0))))
-        return quaternion(w, k * v)
-    t = length(v)
-    s, c = sin_cos(half * t)
-    return quaternion(c, (s / t) * v)
+    else:
+        t = length(v)
+        s, c = sin_cos(half * t)
+        w = c
+        k = s / t
+    return quaternion(w, k * v)
 
 
 @wp.func
@@ -247,9 +247,8 @@ def to_rotvec(q: Any):
     [0, pi] after making q canonical (``canonical_sign``; SciPy's as_rotvec), so an angle of
     exactly pi gives SciPy's sign too. Where |u| < 0.01 w the factor t/|u| is its series
     (2/w)(1 - x^2/3 + x^4/5 - x^6/7 + x^8/9) in x^2 = u.u/w^2 (no square root: the gradient at
-    the identity is exact); atan2 keeps the angle exact up to pi. NaN for q = 0."""
-    if norm(q) == type(q[0])(0.0):
-        return nan_vector3(q[0])
+    the identity is exact); atan2 keeps the angle exact up to pi. NaN for q = 0. No early
+    returns: they slow Warp's CPU kernels down several times."""
     c = canonical_sign(q)
     w = c * q[0]
     u = c * vector_part(q)
@@ -260,9 +259,10 @@ def to_rotvec(q: Any):
         k = (type(w)(2.0) / w) * (
             one - x2 * (one / type(w)(3.0) - x2 * (one / type(w)(5.0) - x2 * (one / type(w)(7.0) - x2 / type(w)(9.0))))
         )
-        return k * u
-    s = length(u)
-    return (type(w)(2.0) * wp.atan2(s, w) / s) * u
+    else:
+        s = wp.sqrt(s2)
+        k = type(w)(2.0) * arctan2(s, w) / s  # NaN for q = 0 (atan2 of the origin is 0/0)
+    return k * u
 
 
 # ---------------------------------------------------------------------------------------------
@@ -280,11 +280,12 @@ def matrix_from_6d(x: Any):
     a1 = wp.vector(x[0], x[1], x[2])
     a2 = wp.vector(x[3], x[4], x[5])
     b1 = normalize(a1)
-    c = a2 - wp.dot(b1, a2) * b1
-    if not (length(c) > type(x[0])(0.0)):  # also where b1 is NaN: the whole matrix, not two rows
-        return wp.identity(n=3, dtype=type(x[0])) * type(x[0])(wp.nan)
-    b2 = normalize(c)
-    return wp.matrix_from_rows(b1, b2, wp.cross(b1, b2))
+    b2 = normalize(a2 - wp.dot(b1, a2) * b1)
+    # a NaN in b2 (a2 - (b1.a2) b1 = 0, or a1 = 0) makes the whole matrix NaN, not two rows: by a
+    # factor 1 + 0 b2[0], NaN exactly then (an early return, a select of matrices or wp.isnan
+    # each slowed this CPU kernel down three to four times)
+    whole = type(x[0])(1.0) + type(x[0])(0.0) * b2[0]
+    return wp.matrix_from_rows(whole * b1, b2, wp.cross(b1, b2))
 
 
 @wp.func

@@ -1,14 +1,15 @@
 """Elementary functions written out as polynomials, for the hot kernels.
 
-A Warp CPU kernel calls the C library for ``wp.sin``, ``wp.cos`` and ``wp.atan``: each call costs
-more than the rest of a slerp (measured in a slerp kernel at N = 4e6 float32: atan 36 of 64 ms)
-and, being a call, keeps LLVM from vectorising the loop around it. These versions are branch-free
+A Warp CPU kernel calls the C library for ``wp.sin``, ``wp.cos``, ``wp.atan`` and ``wp.atan2``:
+each call costs more than the rest of a slerp (measured in a slerp kernel at N = 4e6 float32: atan
+36 of 64 ms; three atan2 made ``to_euler`` 50 times slower than a copy) and, being a call, keeps
+LLVM from vectorising the loop around it. These versions are branch-free
 polynomials (Cephes' coefficients, S. L. Moshier, *Cephes Math Library*: ``atan.c``, ``sin.c``),
 accurate to 1-2 ulp in float32 and float64 alike (the float64 coefficients, rounded once to the
 scalar type).
 
-They select between computed values with ``wp.where``, so an unselected side may hold a NaN: use
-them in functions with hand-written gradients, not under Warp's generated adjoint.
+They select between computed values with ``wp.where``; for input in their stated domains both
+sides are finite, so Warp's generated adjoint through them is finite too.
 """
 
 from typing import Any
@@ -37,6 +38,19 @@ def arctan_unit(x: Any):
     r = y + y * z * p / q
     # pi/4 in two parts: the second is the rounding error of the first (Cephes' MOREBITS/2)
     return wp.where(high, type(x)(0.78539816339744830962) + (r + type(x)(3.061616997868382943065e-17)), r)
+
+
+@wp.func
+def arctan2(y: Any, x: Any):
+    """atan2(y, x) in [-pi, pi] for (y, x) != (0, 0) (the caller excludes the origin: there the
+    quotient is 0/0): arctan_unit of min(|x|, |y|)/max(|x|, |y|), then the octant. Unlike the C
+    library's, atan2(-0, x < 0) is +pi (y's sign bit is not read): the same angle."""
+    ax = wp.abs(x)
+    ay = wp.abs(y)
+    t = arctan_unit(wp.min(ax, ay) / wp.max(ax, ay))
+    t = wp.where(ay > ax, type(x)(1.57079632679489661923) - t, t)
+    t = wp.where(x < type(x)(0.0), type(x)(3.14159265358979323846) - t, t)
+    return wp.where(y < type(x)(0.0), -t, t)
 
 
 @wp.func

@@ -30,9 +30,9 @@ from typing import Any
 
 import warp as wp
 
-from .conversion import nan_vector3, wrap_angle
-from .elementary import sin_cos
-from .quaternion import length, norm_squared
+from .conversion import wrap_angle
+from .elementary import arctan2, sin_cos
+from .quaternion import norm_squared
 
 #: the index of each axis letter
 AXES = {"x": 0, "y": 1, "z": 2}
@@ -131,8 +131,6 @@ def euler_funcs(seq: str) -> tuple[Any, Any]:
     def to_euler(q: Any, scale: Any):
         w = q[0]
         zero = type(w)(0.0)
-        if norm_squared(q) == zero:
-            return nan_vector3(w)
         e = type(w)(wp.static(e_sign))
         qi = q[wp.static(1 + ei)]
         qj = q[wp.static(1 + ej)]
@@ -163,6 +161,9 @@ def euler_funcs(seq: str) -> tuple[Any, Any]:
                 whole = type(w)(wp.static(2.0 * lock_pi)) * half_diff
             first = type(w)(wp.static(lock_first)) * whole
             last = zero
+        # NaN for q = 0, by a scale factor rather than an early return or a vector select (each
+        # slowed this CPU kernel down five times)
+        scale = scale * wp.where(norm_squared(q) == zero, type(w)(wp.nan), type(w)(1.0))
         return scale * wp.vector(wrap_angle(first), middle - type(w)(wp.static(offset)), wrap_angle(last))
 
     return from_euler, to_euler
@@ -180,15 +181,20 @@ def euler_parts(a: Any, b: Any, c: Any, d: Any):
     # the dtype's threshold: float32 is the type in which 1 + 1e-10 rounds to 1
     float32 = one + type(a)(1e-10) == one
     eps = wp.where(float32, type(a)(wp.static(GIMBAL_LOCK_FLOAT32)), type(a)(wp.static(GIMBAL_LOCK_FLOAT64)))
-    r_ab = length(wp.vector(a, b))
-    r_cd = length(wp.vector(c, d))
-    middle = type(a)(2.0) * wp.atan2(r_cd, r_ab)
+    # the radii by square roots taken only off the origin (there the gradient would be NaN)
+    r_ab = zero
+    if a * a + b * b > zero:
+        r_ab = wp.sqrt(a * a + b * b)
+    r_cd = zero
+    if c * c + d * d > zero:
+        r_cd = wp.sqrt(c * c + d * d)
+    middle = type(a)(2.0) * arctan2(r_cd, r_ab)
     half_sum = zero
     if r_ab > zero:
-        half_sum = wp.atan2(b, a)
+        half_sum = arctan2(b, a)
     half_diff = zero
     if r_cd > zero:
-        half_diff = wp.atan2(d, c)
+        half_diff = arctan2(d, c)
     lock = 0
     if middle <= eps:
         lock = 1

@@ -720,7 +720,8 @@ class TorchFront:
         NaN whenever two of the *other* eigenvalues coincide (the mean of identical rotations,
         noise-free alignment), although the top eigenvector's derivative is well defined there.
         Where the top eigenvalue is not simple the answer is not unique and the gradient has no
-        meaning (zero where the gap is exactly zero, huge near it)."""
+        meaning (zero where the gap is exactly zero, huge near it). Without a gradient to carry
+        (no input requiring one, no forward-mode or torch.func transform) that step is skipped."""
         with torch.no_grad():
             d = a.detach()
             bad = ~torch.isfinite(d).all(-1).all(-1) | (d == 0).all(-1).all(-1)
@@ -728,14 +729,17 @@ class TorchFront:
             lam, vec = torch.linalg.eigh(torch.where(bad[..., None, None], eye, d))
             v = vec[..., -1]
             first = v.gather(-1, (v != 0).to(torch.int8).argmax(-1, keepdim=True))
-            v = v * torch.where(first < 0, -1.0, 1.0).to(v.dtype)
+            v = torch.where(bad[..., None], math.nan, v * torch.where(first < 0, -1.0, 1.0).to(v.dtype))
+        if not (a.requires_grad or _forward_ad_active() or _functorch_active()):
+            return v
+        with torch.no_grad():
             gap = lam[..., -1:] - lam[..., :-1]
             inverse_gap = torch.where(gap > 0, 1 / gap, torch.zeros_like(gap))
             inverse_gap = torch.where(torch.isfinite(inverse_gap), inverse_gap, torch.zeros_like(gap))
             others = vec[..., :-1]
             pinv = (others * inverse_gap[..., None, :]) @ others.mT
-        v = v + (pinv @ ((a - d) @ v[..., None]))[..., 0]
-        return torch.where(bad[..., None], torch.full_like(v, math.nan), v)
+        # value v (the product is zero), derivative dv = pinv dA v; NaN rows stay NaN
+        return v + (pinv @ ((a - d) @ torch.where(bad[..., None], 0.0, v)[..., None]))[..., 0]
 
 
 def _is_real(value) -> bool:
