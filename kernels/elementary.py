@@ -18,13 +18,13 @@ import warp as wp
 
 
 @wp.func
-def arctan_unit(x: Any):
-    """atan(x) for x in [0, 1]: Cephes' rational approximation x + x^3 P(x^2)/Q(x^2) on
-    [0, 0.66], and atan(x) = pi/4 + atan((x - 1)/(x + 1)) above."""
-    one = type(x)(1.0)
-    high = x > type(x)(0.66)
-    y = wp.where(high, (x - one) / (x + one), x)
-    z = y * y
+def arctan_ratio(y: Any, x: Any):
+    """atan(y/x) for 0 <= y <= x, x > 0: Cephes' rational approximation r + r^3 P(r^2)/Q(r^2) of
+    atan(r), r = y/x, on [0, 0.66], and atan(r) = pi/4 + atan((y - x)/(y + x)) above (one division
+    either way)."""
+    high = y > type(x)(0.66) * x
+    r = wp.where(high, (y - x) / (y + x), y / x)
+    z = r * r
     p = (
         (((type(x)(-8.750608600031904122785e-1) * z + type(x)(-1.615753718733365076637e1)) * z
           + type(x)(-7.500855792314704667340e1)) * z + type(x)(-1.228866684490136173410e2)) * z
@@ -35,19 +35,19 @@ def arctan_unit(x: Any):
           + type(x)(4.328810604912902668951e2)) * z + type(x)(4.853903996359136964868e2)) * z
         + type(x)(1.945506571482613964425e2)
     )  # fmt: skip
-    r = y + y * z * p / q
+    t = r + r * z * p / q
     # pi/4 in two parts: the second is the rounding error of the first (Cephes' MOREBITS/2)
-    return wp.where(high, type(x)(0.78539816339744830962) + (r + type(x)(3.061616997868382943065e-17)), r)
+    return wp.where(high, type(x)(0.78539816339744830962) + (t + type(x)(3.061616997868382943065e-17)), t)
 
 
 @wp.func
 def arctan2(y: Any, x: Any):
     """atan2(y, x) in [-pi, pi] for (y, x) != (0, 0) (the caller excludes the origin: there the
-    quotient is 0/0): arctan_unit of min(|x|, |y|)/max(|x|, |y|), then the octant. Unlike the C
+    quotient is 0/0): arctan_ratio(min(|x|, |y|), max(|x|, |y|)), then the octant. Unlike the C
     library's, atan2(-0, x < 0) is +pi (y's sign bit is not read): the same angle."""
     ax = wp.abs(x)
     ay = wp.abs(y)
-    t = arctan_unit(wp.min(ax, ay) / wp.max(ax, ay))
+    t = arctan_ratio(wp.min(ax, ay), wp.max(ax, ay))
     t = wp.where(ay > ax, type(x)(1.57079632679489661923) - t, t)
     t = wp.where(x < type(x)(0.0), type(x)(3.14159265358979323846) - t, t)
     return wp.where(y < type(x)(0.0), -t, t)

@@ -23,7 +23,7 @@ from typing import Any
 
 import warp as wp
 
-from .elementary import arctan_unit, sin_cos
+from .elementary import arctan_ratio, sin_cos
 from .quaternion import normalize_vjp
 
 # ---------------------------------------------------------------------------------------------
@@ -81,7 +81,7 @@ def arc_angle(u0: Any, u1: Any):
     |u1 - u0| |u1 + u0| / 2 (since |u1 - u0| = 2 sin(theta/2) and |u1 + u0| = 2 cos(theta/2))."""
     a = wp.sqrt(wp.dot(u1 - u0, u1 - u0))
     b = wp.sqrt(wp.dot(u1 + u0, u1 + u0))
-    return type(a)(2.0) * arctan_unit(a / b), type(a)(0.5) * a * b
+    return type(a)(2.0) * arctan_ratio(a, b), type(a)(0.5) * a * b
 
 
 # ---------------------------------------------------------------------------------------------
