@@ -112,9 +112,11 @@ def mean(front, q, weights=None):
         TypeError: non-float dtypes, or ``q`` and ``weights`` of different dtypes or devices.
 
     Example:
-        >>> half = 0.5 ** 0.5
-        >>> mean({new}([[1.0, 0, 0, 0], [half, 0, 0, half]]))  # 0 and 90 degrees about z
-        {array}([0.9239, 0.0000, 0.0000, 0.3827])
+        >>> q = from_axis_angle({new}([0.0, 0, 1]), {new}([-0.5, 0.0, 0.5]))  # about z
+        >>> mean(q)  # the rotations either side cancel; -q is the same rotation as q
+        {array}([1., 0., 0., 0.])
+        >>> mean(-q)
+        {array}([1., 0., 0., 0.])
     """
     q = _set_of(front, "q", q, 4)
     w = _weights(front, weights, q)
@@ -156,8 +158,8 @@ def align(front, source, target, weights=None):
 
     Example:
         >>> a = {new}([[1.0, 0, 0], [0, 1, 0]])
-        >>> align(a, {new}([[0.0, 1, 0], [-1, 0, 0]]))  # 90 degrees about z
-        {array}([0.7071, 0.0000, 0.0000, 0.7071])
+        >>> align(a, -a)  # x -> -x and y -> -y: a half turn about z
+        {array}([0., 0., 0., 1.])
     """
     source = _set_of(front, "source", source, 3)
     target = _set_of(front, "target", target, 3)

@@ -104,8 +104,9 @@ def from_euler(front, angles, seq, *, degrees=False, out=None):
         TypeError: a ``seq`` that is not a str, a non-bool ``degrees``, a non-float dtype.
 
     Example:
-        >>> from_euler({new}([0.0, 0.0, 90.0]), "xyz", degrees=True)  # 90 degrees about z
-        {array}([0.7071, 0.0000, 0.0000, 0.7071])
+        >>> q = from_euler({new}([90.0, 0.0, 90.0]), "xyz", degrees=True)  # about x, then the fixed z
+        >>> (2 * q).round()  # (1, 1, 1, 1)/2: a third of a turn about (1, 1, 1)
+        {array}([1., 1., 1., 1.])
     """
     op = OPS[sequence(seq)][0]
     angles = front.array("angles", angles)

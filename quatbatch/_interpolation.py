@@ -86,8 +86,8 @@ def slerp(front, q0, q1, s, *, out=None):
     Example:
         >>> q0 = {new}([1.0, 0, 0, 0])
         >>> q1 = {new}([0.0, 0, 0, 1])  # a half turn about z
-        >>> slerp(q0, q1, 0.5)  # a quarter turn about z
-        {array}([0.7071, 0.0000, 0.0000, 0.7071])
+        >>> (slerp(q0, q1, 0.5) * 2**0.5).round()  # halfway: a quarter turn, (1, 0, 0, 1)/sqrt(2)
+        {array}([1., 0., 0., 1.])
     """
     return front.run(SLERP, (q0, q1, _parameter(front, s, q0)), out)
 

@@ -729,7 +729,8 @@ class TorchFront:
             lam, vec = torch.linalg.eigh(torch.where(bad[..., None, None], eye, d))
             v = vec[..., -1]
             first = v.gather(-1, (v != 0).to(torch.int8).argmax(-1, keepdim=True))
-            v = torch.where(bad[..., None], math.nan, v * torch.where(first < 0, -1.0, 1.0).to(v.dtype))
+            # + 0.0 turns the -0.0 of a flipped zero into 0.0 (a canonical vector has no negative zero)
+            v = torch.where(bad[..., None], math.nan, v * torch.where(first < 0, -1.0, 1.0).to(v.dtype) + 0.0)
         if not (a.requires_grad or _forward_ad_active() or _functorch_active()):
             return v
         with torch.no_grad():
