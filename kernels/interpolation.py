@@ -35,11 +35,14 @@ from .quaternion import normalize_vjp
 def sinc_of(sin_x: Any, x: Any):
     """f(x) = sin(x)/x given sin_x = sin(x): the quotient, or below |x| = 0.1 its Taylor series
     1 - x^2/6 + x^4/120 - x^6/5040 + x^8/362880 (the next term is below 3e-18). Both are
-    computed and one selected (no branch, so the loop vectorises; the quotient is NaN at 0)."""
+    computed and one selected (no branch, so the loop vectorises; the quotient is NaN at 0). The
+    coefficients are multiplied, not divided by: without fast-math a division by a constant stays
+    a division, several times a multiplication's cost."""
     x2 = x * x
-    one = type(x)(1.0)
-    series = one - x2 / type(x)(6.0) * (
-        one - x2 / type(x)(20.0) * (one - x2 / type(x)(42.0) * (one - x2 / type(x)(72.0)))
+    series = type(x)(1.0) + x2 * (
+        type(x)(-0.16666666666666666)
+        + x2
+        * (type(x)(0.008333333333333333) + x2 * (type(x)(-1.984126984126984e-4) + x2 * type(x)(2.7557319223985893e-6)))
     )
     return wp.where(wp.abs(x) < type(x)(0.1), series, sin_x / x)
 
@@ -50,9 +53,13 @@ def sinc_slope(sin_x: Any, cos_x: Any, x: Any):
     its series -1/3 + x^2/30 - x^4/840 + x^6/45360 - x^8/3991680 (the quotient loses
     eps/x^2 to cancellation there)."""
     x2 = x * x
-    one = type(x)(1.0)
-    series = -(one / type(x)(3.0)) * (
-        one - x2 / type(x)(10.0) * (one - x2 / type(x)(28.0) * (one - x2 / type(x)(54.0) * (one - x2 / type(x)(88.0))))
+    series = type(x)(-0.3333333333333333) + x2 * (
+        type(x)(0.03333333333333333)
+        + x2
+        * (
+            type(x)(-1.1904761904761906e-3)
+            + x2 * (type(x)(2.2045855379188714e-5) + x2 * type(x)(-2.505210838544172e-7))
+        )
     )
     return wp.where(wp.abs(x) < type(x)(0.1), series, (x * cos_x - sin_x) / (x * x * x))
 
