@@ -48,6 +48,17 @@ dual_quaternion_multiply = _bound["dual_quaternion_multiply"]
 dual_quaternion_transform = _bound["dual_quaternion_transform"]
 from_warp_transform = _bound["from_warp_transform"]
 to_warp_transform = _bound["to_warp_transform"]
+slerp = _bound["slerp"]
+nlerp = _bound["nlerp"]
+interpolate_poses = _bound["interpolate_poses"]
+from_rotvec = _bound["from_rotvec"]
+to_rotvec = _bound["to_rotvec"]
+matrix_from_6d = _bound["matrix_from_6d"]
+matrix_to_6d = _bound["matrix_to_6d"]
+from_euler = _bound["from_euler"]
+to_euler = _bound["to_euler"]
+mean = _bound["mean"]
+align = _bound["align"]
 
 # every custom op exists before anything traces a call (torch.compile must not meet a
 # registration mid-trace)

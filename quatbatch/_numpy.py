@@ -172,6 +172,32 @@ class NumpyFront(Front):
     def scalar(value: float, like: np.ndarray) -> np.ndarray:
         return np.asarray(value, dtype=like.dtype if like.dtype.kind == "f" else np.float64)
 
+    # --- the array operations of the reductions (quatbatch._averaging), as the torch front's ---
+
+    @staticmethod
+    def concat(parts: list, axis: int) -> np.ndarray:
+        return np.concatenate(parts, axis)
+
+    @staticmethod
+    def nonnegative(name: str, x: np.ndarray) -> np.ndarray:
+        """``x`` itself, or a ValueError naming ``name`` and quoting its smallest entry."""
+        if x.size and bool((x < 0).any()):
+            raise ValueError(f"Expected `{name}` to be non-negative, got a smallest value of {float(x.min()):g}.")
+        return x
+
+    @staticmethod
+    def top_eigenvector(a: np.ndarray) -> np.ndarray:
+        """The unit eigenvector of the largest eigenvalue of each symmetric ``a[..., :, :]``
+        (``numpy.linalg.eigh``), the first nonzero component positive; NaN where ``a`` has a
+        non-finite entry or is all zeros (see ``TorchFront.top_eigenvector``)."""
+        bad = ~np.isfinite(a).all((-1, -2)) | (a == 0).all((-1, -2))
+        safe = np.where(bad[..., None, None], np.eye(a.shape[-1], dtype=a.dtype), a)
+        _, vec = np.linalg.eigh(safe)
+        v = vec[..., -1]
+        first = np.take_along_axis(v, (v != 0).argmax(-1)[..., None], -1)
+        v = v * np.where(first < 0, -1.0, 1.0).astype(v.dtype) + 0.0  # no negative zero
+        return np.where(bad[..., None], np.nan, v).astype(a.dtype)
+
     @staticmethod
     def reject_rows(name: str, value, flags: Op, expected: str, part: tuple = ()) -> None:
         """The torch front's value check (see ``TorchFront.reject_rows``): run the declared op

@@ -51,6 +51,26 @@ class Front:
             raise TypeError(f"Expected `{name}` to be {self.an_array}, got {type(value).__name__}.")
         return value
 
+    def concat(self, parts: list, axis: int):
+        """``parts`` joined along ``axis`` (torch.cat, numpy.concatenate)."""
+        raise NotImplementedError
+
+    def sum_axis(self, x, axis: int):
+        """``x`` summed over ``axis`` (negative) by pairwise halving: the same additions, in the
+        same order, whichever front runs it, so both fronts' sums agree bit for bit (torch's and
+        numpy's own reductions pair their terms differently); log2(N) passes of elementwise
+        additions, accurate like any pairwise sum. An empty axis sums to zeros."""
+        n = x.shape[axis]
+        if n == 0:
+            return x.sum(axis)
+        lead = (slice(None),) * (x.ndim + axis)
+        while n > 1:
+            half = n // 2
+            pairs = x[(*lead, slice(0, half))] + x[(*lead, slice(half, 2 * half))]
+            x = pairs if n % 2 == 0 else self.concat([pairs, x[(*lead, slice(2 * half, n))]], axis)
+            n = x.shape[axis]
+        return x[(*lead, 0)]
+
     def number(self, name: str, value, like):
         """An array stays (``run`` validates it); a real number (Python's or numpy's) becomes a
         0-d array like ``like``; anything else is a TypeError naming the argument."""

@@ -64,6 +64,17 @@ def _cases(rng, dtype):
         "dual_quaternion_transform": [((_dual(q, v), v), {})],
         "to_warp_transform": [((q, v), {})],
         "from_warp_transform": [((np.concatenate([v, q[:, 1:], q[:, :1]], -1),), {})],
+        "slerp": [((q, p / 1.7, angle / 6 + 0.5), {}), ((q[0], q[1], angle / 6 + 0.5), {})],
+        "nlerp": [((q, p / 1.7, angle / 6 + 0.5), {})],
+        "interpolate_poses": [((q, v, p / 1.7, v[::-1].copy(), angle / 6 + 0.5), {})],
+        "from_rotvec": [((axis,), {}), ((axis * 1e-9,), {})],
+        "to_rotvec": [((p,), {})],
+        "matrix_from_6d": [((m[:, :2].reshape(6, 6) * 1.3,), {})],
+        "matrix_to_6d": [((m,), {})],
+        "from_euler": [((v, seq), {}) for seq in ("xyz", "ZXZ", "yzy")] + [((v * 50, "XYZ"), {"degrees": True})],
+        "to_euler": [((p, seq), {}) for seq in ("xyz", "ZXZ", "yzy")] + [((q, "zyx"), {"degrees": True})],
+        "mean": [((p.reshape(2, 3, 4),), {}), ((p.reshape(2, 3, 4), np.abs(angle).reshape(2, 3)), {})],
+        "align": [((v.reshape(2, 3, 3), v[::-1].copy().reshape(2, 3, 3)), {})],
     }
 
 
