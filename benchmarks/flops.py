@@ -43,7 +43,7 @@ from . import warp_kernels
 
 _COMMUTATIVE = {"mul", "add"}
 #: graph ops tallied under another name: subtraction is an add; sine and cosine are trig
-_TALLY = {"sub": "add", "sin": "trig", "cos": "trig", "abs": "neg", "max": "cmp"}
+_TALLY = {"sub": "add", "sin": "trig", "cos": "trig", "abs": "neg", "floor": "neg", "max": "cmp"}
 
 
 class _Graph:
@@ -285,8 +285,13 @@ def _max(x):  # Warp's max over a vector's components: one comparison per step
     return m
 
 
-def _where(cond, a, b):  # a select: the comparison is counted where it is made
-    return a
+def _where(cond, a, b):
+    """A select: both sides are computed (branch-free code evaluates both), so both stay live;
+    the select itself is no arithmetic, and the comparison is counted where it is made."""
+    if isinstance(a, Vec):
+        return Vec(_where(cond, x, y) for x, y in zip(a.c, b.c))
+    a, b = Scalar._of(a), Scalar._of(b)
+    return Scalar(node=_graph()._node("select", (a.id, b.id)))
 
 
 _WP = _WarpStandIn(
@@ -300,6 +305,8 @@ _WP = _WarpStandIn(
     sqrt=lambda x: _unary("sqrt", x),
     cos=lambda x: _unary("cos", x),
     sin=lambda x: _unary("sin", x),
+    floor=lambda x: _unary("floor", x),
+    nan=float("nan"),
     normalize=_normalize,
     transpose=lambda m: Mat(zip(*m.r)),
     outer=lambda a, b: Mat([[x * y for y in b.c] for x in a.c]),
@@ -412,19 +419,18 @@ def count(fn, kinds: tuple[str, ...], *, fold_zeros: bool = False, depends_on: i
     finally:
         _GRAPH.pop()
     live = set()
-    stack = [s.id for s in outs]
+    # comparisons steer selects and control flow: live, and so is what they compare
+    stack = [s.id for s in outs] + [i for i, (op, _, _) in enumerate(g.nodes) if op == "cmp"]
     while stack:
         i = stack.pop()
         if i in live:
             continue
         live.add(i)
         stack.extend(g.nodes[i][1])
-    # comparisons steer control flow: always live
-    live.update(i for i, (op, _, _) in enumerate(g.nodes) if op == "cmp")
     totals = dict.fromkeys(("mul", "add", "div", "neg", "sqrt", "trig", "cmp"), 0)
     for i in live:
         op = g.nodes[i][0]
-        if op in ("const", "leaf"):
+        if op in ("const", "leaf", "select"):
             continue
         if depends_on is not None and not (g.deps[i] >> depends_on) & 1:
             continue
@@ -530,8 +536,11 @@ HAND_COUNTS = {
     "apply_matrix": (9, 6, 0),
     # n = axis (1/||axis||) with the length scaled by its largest component m (1/m: 1 div; 3 mul;
     # the dot: 3 mul 2 add; m * sqrt: 1 mul; then 1 div and 3 mul); c v (3); s (n x v) (6 + 3 mul,
-    # 3 add); (1 - c)(n.v) n (3 + 1 + 3 mul, 1 + 2 add); two vector sums (6 add)
-    "rotate_axis_angle": (29, 14, 2),
+    # 3 add); (1 - c)(n.v) n (3 + 1 + 3 mul, 1 + 2 add); two vector sums (6 add); the NaN-or-1
+    # factor of a zero axis (3 mul); sin and cos of t as elementary.sin_cos's polynomials (22 mul,
+    # 18 add: the reduction by pi/2 in three parts 4 mul 4 add, r^2 1 mul, two degree-5 Horner
+    # sums 10 mul 10 add, their closing terms 5 mul 4 add, the quadrant 2 mul 1 add)
+    "rotate_axis_angle": (54, 32, 2),
     # shared quaternion, the operations that depend on the point: rodrigues keeps 19 mul 11 add and
     # the 3 scalings by 1/||q||^2;
     # the matrix form keeps R v only

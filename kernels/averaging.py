@@ -15,8 +15,7 @@ from typing import Any
 
 import warp as wp
 
-from .conversion import select4
-from .quaternion import normalize, normalize_vjp
+from .quaternion import normalize, normalize_vjp, select4
 
 
 @wp.func

@@ -12,7 +12,7 @@ from typing import Any
 import warp as wp
 
 from .elementary import arctan2, sin_cos
-from .quaternion import length, norm, normalize, normalize_vjp, quaternion, vector_part
+from .quaternion import length, norm, normalize, normalize_vjp, quaternion, select3, select4, unit_or_x, vector_part
 
 
 @wp.func
@@ -24,34 +24,33 @@ def nan_vector3(x: Any):
 
 @wp.func
 def from_axis_angle(axis: Any, angle: Any):
-    """The note's r = cos(t/2) + sin(t/2) (l i + m j + n k), with (l, m, n) = axis/|axis|.
+    """The note's r = cos(t/2) + sin(t/2) (l i + m j + n k), with (l, m, n) = axis/||axis||.
 
     A zero angle gives the identity whatever the axis, a zero axis included (rotation vectors of
-    length zero are common input); a zero axis with a nonzero angle is degenerate (NaN)."""
-    zero = type(angle)(0.0)
-    half = type(angle)(0.5) * angle
-    if norm(axis) == zero:
-        if angle == zero:
-            return wp.vector(type(angle)(1.0), zero, zero, zero)
-        return quaternion(type(angle)(wp.nan), nan_vector3(angle))
-    return quaternion(wp.cos(half), wp.sin(half) * normalize(axis))
+    length zero are common input); a zero axis with a nonzero angle is degenerate (NaN). Written
+    with selects and polynomial sines (``elementary``): a CPU loop of it vectorises."""
+    n, nonzero = unit_or_x(axis)
+    s, c = sin_cos(type(angle)(0.5) * angle)
+    degenerate = (not nonzero) and angle != type(angle)(0.0)
+    return quaternion(c, s * n) * wp.where(degenerate, type(angle)(wp.nan), type(angle)(1.0))
 
 
 @wp.func
 def to_axis_angle(q: Any):
-    """(axis, angle) of the rotation of q/|q|: angle = 2 atan2(|u|, |w|) in [0, pi], a unit axis
-    (sign chosen so that w >= 0), and the axis (1, 0, 0) for the identity; NaN for q = 0."""
+    """(axis, angle) of the rotation of q/||q||: angle = 2 atan2(||u||, |w|) in [0, pi], a unit
+    axis (sign chosen so that w >= 0), and the axis (1, 0, 0) for the identity; NaN for q = 0.
+    Selects, not branches, with arguments kept finite (the polynomial atan2 excludes (0, 0))."""
     w = q[0]
     zero = type(w)(0.0)
-    if norm(q) == zero:
-        return nan_vector3(w), type(w)(wp.nan)
+    one = type(w)(1.0)
     u = vector_part(q)
-    s = length(u)  # scaled: |u| of 1e-160 would underflow as sqrt(u.u), and the axis with it
-    angle = type(w)(2.0) * wp.atan2(s, wp.abs(w))
-    if s > zero:
-        sign = wp.where(w < zero, type(w)(-1.0), type(w)(1.0))
-        return (sign / s) * u, angle
-    return wp.vector(type(w)(1.0), zero, zero), angle
+    s = length(u)  # scaled: ||u|| of 1e-160 would underflow as sqrt(u.u), and the axis with it
+    nonzero = norm(q) > zero
+    angle = type(w)(2.0) * arctan2(s, wp.where(nonzero, wp.abs(w), one))
+    sign = wp.where(w < zero, -one, one)
+    axis = select3(s > zero, u * (sign / wp.where(s > zero, s, one)), wp.vector(one, zero, zero))
+    nan = wp.where(nonzero, one, type(w)(wp.nan))
+    return axis * nan, angle * nan
 
 
 @wp.func
@@ -65,16 +64,6 @@ def horn_matrix(m: Any):
         m[0, 2] - m[2, 0], m[0, 1] + m[1, 0], m[1, 1] - m[0, 0] - m[2, 2], m[1, 2] + m[2, 1],
         m[1, 0] - m[0, 1], m[0, 2] + m[2, 0], m[1, 2] + m[2, 1], m[2, 2] - m[0, 0] - m[1, 1],
         shape=(4, 4),
-    )  # fmt: skip
-
-
-@wp.func
-def select4(condition: bool, a: Any, b: Any):
-    """``a if condition else b`` for 4-vectors, one scalar select per component: Warp's vector
-    ``wp.where`` compiles to a branch, which keeps a CPU loop from vectorising."""
-    return wp.vector(
-        wp.where(condition, a[0], b[0]), wp.where(condition, a[1], b[1]),
-        wp.where(condition, a[2], b[2]), wp.where(condition, a[3], b[3]),
     )  # fmt: skip
 
 
@@ -191,11 +180,10 @@ def from_euler_zxz(phi: Any, theta: Any, psi: Any):
     r = cos(t/2) cos(p/2 + s/2) + sin(t/2) cos(p/2 - s/2) i
         + sin(t/2) sin(s/2 - p/2) j + cos(t/2) sin(p/2 + s/2) k."""
     half = type(theta)(0.5)
-    ct = wp.cos(half * theta)
-    st = wp.sin(half * theta)
-    plus = half * (phi + psi)
-    minus = half * (phi - psi)
-    return wp.vector(ct * wp.cos(plus), st * wp.cos(minus), -st * wp.sin(minus), ct * wp.sin(plus))
+    st, ct = sin_cos(half * theta)
+    sp, cp = sin_cos(half * (phi + psi))
+    sm, cm = sin_cos(half * (phi - psi))
+    return wp.vector(ct * cp, st * cm, -st * sm, ct * sp)
 
 
 @wp.func
@@ -220,18 +208,17 @@ def to_euler_zxz(q: Any):
     y = q[2]
     z = q[3]
     zero = type(w)(0.0)
-    r_xy = x * x + y * y
-    r_wz = w * w + z * z
-    if r_xy + r_wz == zero:
-        return nan_vector3(w)
-    a = zero
-    if r_wz > zero:
-        a = wp.atan2(z, w)
-    b = zero
-    if r_xy > zero:
-        b = wp.atan2(y, x)
-    theta = type(w)(2.0) * wp.atan2(norm(wp.vector(x, y)), norm(wp.vector(w, z)))
-    return wp.vector(wrap_angle(a - b), theta, wrap_angle(a + b))
+    one = type(w)(1.0)
+    wz = wp.vector(w, z)
+    xy = wp.vector(x, y)
+    has_wz = length(wz) > zero
+    has_xy = length(xy) > zero
+    # an undetermined half-angle's atan2 gets (0, 1), so it is 0, and every argument stays finite
+    a = arctan2(wp.where(has_wz, z, zero), wp.where(has_wz, w, one))
+    b = arctan2(wp.where(has_xy, y, zero), wp.where(has_xy, x, one))
+    theta = type(w)(2.0) * arctan2(length(xy), wp.where(has_wz, length(wz), one))
+    nan = wp.where(has_wz or has_xy, one, type(w)(wp.nan))
+    return wp.vector(wrap_angle(a - b), theta, wrap_angle(a + b)) * nan
 
 
 # ---------------------------------------------------------------------------------------------

@@ -187,3 +187,31 @@ def from_uniform(u: Any):
     return wp.vector(
         b * wp.cos(two_pi * u[2]), a * wp.sin(two_pi * u[1]), a * wp.cos(two_pi * u[1]), b * wp.sin(two_pi * u[2])
     )
+
+
+@wp.func
+def select3(condition: bool, a: Any, b: Any):
+    """``a if condition else b`` for 3-vectors, one scalar select per component (see select4)."""
+    return wp.vector(wp.where(condition, a[0], b[0]), wp.where(condition, a[1], b[1]), wp.where(condition, a[2], b[2]))
+
+
+@wp.func
+def select4(condition: bool, a: Any, b: Any):
+    """``a if condition else b`` for 4-vectors, one scalar select per component: Warp's vector
+    ``wp.where`` compiles to a branch, which keeps a CPU loop from vectorising."""
+    return wp.vector(
+        wp.where(condition, a[0], b[0]), wp.where(condition, a[1], b[1]),
+        wp.where(condition, a[2], b[2]), wp.where(condition, a[3], b[3]),
+    )  # fmt: skip
+
+
+@wp.func
+def unit_or_x(v: Any):
+    """(v / ||v||, whether v is nonzero), with the x axis for the zero vector: both selected
+    values stay finite, so gradients through them do too."""
+    n = length(v)
+    one = type(n)(1.0)
+    zero = type(n)(0.0)
+    positive = n > zero
+    unit = v * (one / wp.where(positive, n, one))
+    return select3(positive, unit, wp.vector(one, zero, zero)), positive

@@ -18,14 +18,14 @@ from typing import Any
 
 import warp as wp
 
+from .elementary import sin_cos
 from .quaternion import (
     conjugate,
     hamilton_product,
     inverse,
-    norm,
     norm_squared,
-    normalize,
     pure,
+    unit_or_x,
     vector_part,
 )
 
@@ -120,15 +120,14 @@ def matrix_vector(m: Any, v: Any):
 def rotate_axis_angle(axis: Any, angle: Any, v: Any):
     """The note's closing form, straight from an axis and an angle, with n = axis/|axis|:
     cos(t) v + sin(t) (n ^ v) + (1 - cos t)(n . v) n.
-    A zero angle gives v whatever the axis (a zero axis included); a zero axis with a nonzero
-    angle gives NaN."""
-    zero = type(angle)(0.0)
-    if angle == zero and norm(axis) == zero:
-        return v  # only here: a nonzero axis keeps the exact derivative n ^ v at angle 0
-    n = normalize(axis)
-    c = wp.cos(angle)
-    s = wp.sin(angle)
-    return c * v + s * wp.cross(n, v) + ((type(angle)(1.0) - c) * wp.dot(n, v)) * n
+    A zero angle gives v whatever the axis (a zero axis included: it stands for the x axis there,
+    so the derivative in the angle is the finite x ^ v); a zero axis with a nonzero angle gives
+    NaN. Selects and polynomial sines (``elementary``): a CPU loop of it vectorises."""
+    n, nonzero = unit_or_x(axis)
+    s, c = sin_cos(angle)
+    degenerate = (not nonzero) and angle != type(angle)(0.0)
+    moved = c * v + s * wp.cross(n, v) + ((type(angle)(1.0) - c) * wp.dot(n, v)) * n
+    return moved * wp.where(degenerate, type(angle)(wp.nan), type(angle)(1.0))
 
 
 # ---------------------------------------------------------------------------------------------

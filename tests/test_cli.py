@@ -1707,8 +1707,12 @@ def test_the_launcher_reports_the_childs_own_peak_not_this_process():
 def test_peak_memory_stays_within_150_mb_of_a_bare_import(tmp_path):
     """The issue's bound: a large run (2M points here; the chunk bounds memory, so 10M is the
     same) peaks within 150 MB of ``python -c "import quatbatch.numpy"``, Warp's initialisation
-    (about 117 MB, which the bare import does not do) included."""
+    (about 117 MB, which the bare import does not do) included. The bound is for a run with
+    the kernels built: the first run on a machine also compiles them in-process (Clang's peak,
+    about 150 MB more, once per machine), so a small run first fills the kernel cache."""
     rng = np.random.default_rng(3)
+    warm = write_ply(tmp_path / "warm.ply", make_vertices(rng, 1_000, VERTEX_DTYPE[:3]))
+    _peak_rss_bytes([sys.executable, "-m", "quatbatch", "rotate", warm, tmp_path / "warm-out.ply", *ROT_ARGS, "-q"])
     src = write_ply(tmp_path / "in.ply", make_vertices(rng, 2_000_000, VERTEX_DTYPE[:3]))
     bare = _peak_rss_bytes([sys.executable, "-c", "import quatbatch.numpy"])
     run = _peak_rss_bytes([sys.executable, "-m", "quatbatch", "rotate", src, tmp_path / "out.ply", *ROT_ARGS, "-q"])
