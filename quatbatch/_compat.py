@@ -110,8 +110,8 @@ class RecordedLaunch:
         self.values: Sequence | None = None
         self.lengths: Sequence | None = None
         self.dim = -1
-        self.cmd = None
-        self.cpu_call = None
+        self.cmd: Any = None  # Warp's Launch (an internal: its attributes are read in a try)
+        self.cpu_call: list[Any] | None = None
         try:
             if not _has_ctype():
                 return

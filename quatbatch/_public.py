@@ -66,10 +66,10 @@ class Front:
         lead = (slice(None),) * (x.ndim + axis)
         while n > 1:
             half = n // 2
-            pairs = x[(*lead, slice(0, half))] + x[(*lead, slice(half, 2 * half))]
-            x = pairs if n % 2 == 0 else self.concat([pairs, x[(*lead, slice(2 * half, n))]], axis)
+            pairs = x[lead + (slice(0, half),)] + x[lead + (slice(half, 2 * half),)]
+            x = pairs if n % 2 == 0 else self.concat([pairs, x[lead + (slice(2 * half, n),)]], axis)
             n = x.shape[axis]
-        return x[(*lead, 0)]
+        return x[lead + (0,)]
 
     def number(self, name: str, value, like):
         """An array stays (``run`` validates it); a real number (Python's or numpy's) becomes a

@@ -387,7 +387,8 @@ def _fold_vmap_rule(op, kinds, grads_of=None):
         if grads_of is None:
             return out, (0 if isinstance(out, torch.Tensor) else (0,) * len(out))
         outs = (out,) if isinstance(out, torch.Tensor) else tuple(out)
-        results, out_dims = [], []
+        results: list[torch.Tensor] = []
+        out_dims: list[int | None] = []
         for o, src in zip(outs, grads_of):
             if o.numel() == 0 and o.dim() == 1:  # a gradient not asked for
                 results.append(o)
@@ -460,9 +461,9 @@ class Compiled:
             ins = ctx.saved_tensors
             needs = [bool(n) for n in ctx.needs_input_grad]
             batch = torch.broadcast_shapes(*(_batch(a, k) for a, k in zip(ins, op.input_kinds)))
-            grads = [
+            grads = tuple(
                 g if g is not None else ins[0].new_zeros(tuple(batch) + k.shape) for g, k in zip(grads, op.outputs)
-            ]
+            )
             res = backward_op(*ins, *grads, *needs)
             res = (res,) if n_in == 1 else res
             return tuple(r if need else None for r, need in zip(res, needs))
@@ -517,7 +518,7 @@ def _function(op: Op, compiled: Compiled, traceable: bool):
             # Detached: the backward kernels are not themselves differentiable (see the guard).
             sources = (*ctx.saved_tensors, *grads)
             ins = [t.detach() for t in ctx.saved_tensors]
-            grads = [g.detach() if g is not None else None for g in grads]
+            grads = tuple(g.detach() if g is not None else None for g in grads)
             needs = tuple(bool(n) for n in ctx.needs_input_grad[:n_in])
             result = run_vjp(ins, grads, needs)
             return _guard(op.public_name, result, sources)

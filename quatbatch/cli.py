@@ -581,6 +581,7 @@ def _write(job: _Job, transforms, chunk_size: int, on_chunk, several: bool) -> N
     """Stream one file into its output, atomically; a CliError names what failed."""
     positions, directions = transforms
     try:
+        assert job.target is not None  # set by the planning pass, before any writing
         with qio.atomic_output(job.target) as dst:
             job.source.stream(dst, positions, chunk_size, on_chunk, directions)
     except qio.InputError as e:
@@ -740,7 +741,7 @@ def _ending_signals() -> list[int]:
     ignores SIGHUP; a handler someone else installed stays theirs.
     """
     skip = {getattr(signal, n) for n in _NOT_ENDING + _UNCATCHABLE + _FAULTS if hasattr(signal, n)}
-    ending = []
+    ending: list[int] = []
     for s in sorted(signal.valid_signals()):
         if s in skip:
             continue

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 import torch
-from conftest import DEVICES, DTYPES, assert_close, np_hamilton, quaternions, t
+from helpers import DEVICES, DTYPES, assert_close, np_hamilton, quaternions, t
 
 import quatbatch as qb
 

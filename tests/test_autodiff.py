@@ -4,7 +4,7 @@ reference, broadcast reductions, and no NaN gradients at a zero angle or at the 
 import numpy as np
 import pytest
 import torch
-from conftest import DEVICES, METHODS, quaternions
+from helpers import DEVICES, METHODS, quaternions
 
 import quatbatch as qb
 

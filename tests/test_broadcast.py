@@ -5,7 +5,7 @@ import itertools
 import numpy as np
 import pytest
 import torch
-from conftest import DEVICES, METHODS, assert_close, scipy_rotation
+from helpers import DEVICES, METHODS, assert_close, scipy_rotation
 
 import quatbatch as qb
 

@@ -2,7 +2,7 @@
 
 import pytest
 import torch
-from conftest import DEVICES, METHODS
+from helpers import DEVICES, METHODS
 
 # _api declares every op (`import quatbatch` is lazy): without it OPS is empty when this file is
 # collected alone, and opcheck would be parametrised over nothing

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 import torch
-from conftest import DEVICES, DTYPES, REGIMES, assert_close, np_hamilton, quaternions, scipy_rotation, t, unit_axes
+from helpers import DEVICES, DTYPES, REGIMES, assert_close, np_hamilton, quaternions, scipy_rotation, t, unit_axes
 from scipy.spatial.transform import Rotation
 
 import quatbatch as qb

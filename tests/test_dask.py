@@ -11,7 +11,7 @@ import os
 import numpy as np
 import pytest
 import torch
-from conftest import TOL, quaternions
+from helpers import TOL, quaternions
 
 import quatbatch as qb
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 import warp as wp
-from conftest import DTYPES
+from helpers import DTYPES
 
 from quatbatch import _torch
 from quatbatch._op import Op

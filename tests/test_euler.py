@@ -7,7 +7,7 @@ import warnings
 import numpy as np
 import pytest
 import torch
-from conftest import DEVICES, DTYPES, TOL, assert_close, quaternions, scipy_rotation, t
+from helpers import DEVICES, DTYPES, TOL, assert_close, quaternions, scipy_rotation, t
 from scipy.spatial.transform import Rotation
 
 import quatbatch as qb

@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-from conftest import DEVICES, METHODS, quaternions, scipy_rotation
+from helpers import DEVICES, METHODS, quaternions, scipy_rotation
 
 import quatbatch as qb
 

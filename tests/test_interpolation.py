@@ -4,7 +4,7 @@ broadcasting of s, gradients (gradcheck, and NaN-free at the special points), co
 import numpy as np
 import pytest
 import torch
-from conftest import DEVICES, DTYPES, TOL, assert_close, quaternions, scipy_rotation, t
+from helpers import DEVICES, DTYPES, TOL, assert_close, quaternions, scipy_rotation, t
 from scipy.spatial.transform import Rotation, Slerp
 
 import quatbatch as qb

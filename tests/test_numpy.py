@@ -9,7 +9,7 @@ import textwrap
 import numpy as np
 import pytest
 import torch
-from conftest import quaternions, scipy_rotation
+from helpers import quaternions, scipy_rotation
 
 import quatbatch as qb
 import quatbatch.numpy as qbn

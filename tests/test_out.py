@@ -2,7 +2,7 @@
 
 import pytest
 import torch
-from conftest import DEVICES, METHODS
+from helpers import DEVICES, METHODS
 
 import quatbatch as qb
 

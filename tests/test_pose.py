@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import torch
 import warp as wp
-from conftest import DEVICES, DTYPES, METHODS, REGIMES, assert_close, np_hamilton, quaternions, t
+from helpers import DEVICES, DTYPES, METHODS, REGIMES, assert_close, np_hamilton, quaternions, t
 from scipy.spatial.transform import RigidTransform, Rotation
 
 import quatbatch as qb

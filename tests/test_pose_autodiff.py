@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import pytest
 import torch
-from conftest import DEVICES, METHODS, quaternions
+from helpers import DEVICES, METHODS, quaternions
 
 import quatbatch as qb
 from quatbatch import _pose

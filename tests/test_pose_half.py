@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-from conftest import DEVICES, METHODS, quaternions
+from helpers import DEVICES, METHODS, quaternions
 from scipy.spatial.transform import RigidTransform, Rotation
 
 import quatbatch as qb

@@ -33,8 +33,9 @@ has its entry.
 
 Reproducing a failure: hypothesis prints the drawn ``Case`` (dtype, batch shapes, layouts,
 regimes, keywords and the seed of the values) and a ``@reproduce_failure`` blob (``print_blob``
-in the "ci" profile, tests/conftest.py). Known failures of the current core:
-tests/_known_failures.md.
+in the "ci" profile, tests/conftest.py). The suite has no known failures: what it found when it
+was written (single strided operators rotated wrongly, among others) is fixed, and each such
+finding has its own regression test in ``tests/test_reliability.py``.
 """
 
 from __future__ import annotations
@@ -47,7 +48,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pytest
 import torch
-from conftest import METHODS, TOL, assert_close, np_hamilton, quaternions, scipy_rotation
+from helpers import METHODS, TOL, assert_close, np_hamilton, quaternions, scipy_rotation
 from hypothesis import given
 from hypothesis import strategies as st
 from scipy.spatial.transform import RigidTransform, Rotation
@@ -81,7 +82,7 @@ def _rows(shape, trailing):
 
 
 def _draw_quat(rng, shape, regime):
-    # conftest's regimes (uniform on S^3, identity, angle ~1e-7, angle ~pi - 1e-7, |q| in
+    # helpers.py's regimes (uniform on S^3, identity, angle ~1e-7, angle ~pi - 1e-7, |q| in
     # [1e-3, 1e3]), each row with a random sign: q and -q are the same rotation
     q = quaternions(rng, _rows(shape, 1), regime)
     q = q * rng.choice([-1.0, 1.0], size=(len(q), 1))
@@ -157,7 +158,7 @@ def _draw_dual_quat(rng, shape, regime):
 
 
 def _draw_warp_transform(rng, shape, regime):
-    """Warp's (px, py, pz, qx, qy, qz, qw): a translation and a quaternion from conftest's regimes."""
+    """Warp's (px, py, pz, qx, qy, qz, qw): a translation and a quaternion from helpers.py's regimes."""
     n = _rows(shape, 1)
     q = quaternions(rng, n, regime)
     return np.concatenate([rng.normal(scale=3.0, size=(n, 3)), q[:, [1, 2, 3, 0]]], -1).reshape(shape)
@@ -1021,7 +1022,7 @@ def _call(op: Op, tensors, kwargs) -> tuple[torch.Tensor, ...]:
 
 
 def _close(actual, expected, dtype, batch_ndim, factor=1.0, what="", equal_nan=False):
-    """conftest's assert_close with the dtype's TOL, each row (the trailing dimensions) judged
+    """helpers.py's assert_close with the dtype's TOL, each row (the trailing dimensions) judged
     relative to its own magnitude: a small row is not let off by the batch's largest.
     ``equal_nan``: NaN where the other has NaN counts as equal (for comparing two library calls
     with each other, when values are another property's business)."""

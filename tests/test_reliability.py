@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import torch
 import torch.autograd.forward_ad as fwAD
-from conftest import DEVICES, METHODS, assert_close, quaternions, scipy_rotation
+from helpers import DEVICES, METHODS, assert_close, quaternions, scipy_rotation
 from scipy.spatial.transform import Rotation
 
 import quatbatch as qb

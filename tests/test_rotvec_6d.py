@@ -4,7 +4,7 @@ the 6D maps against pytorch3d's formulas (re-implemented here in plain torch), w
 import numpy as np
 import pytest
 import torch
-from conftest import DEVICES, DTYPES, REGIMES, TOL, assert_close, quaternions, scipy_rotation, t, unit_axes
+from helpers import DEVICES, DTYPES, REGIMES, TOL, assert_close, quaternions, scipy_rotation, t, unit_axes
 from scipy.spatial.transform import Rotation
 
 import quatbatch as qb

@@ -4,7 +4,7 @@ autocast, and point-cloud registration by gradient descent against the closed fo
 import numpy as np
 import pytest
 import torch
-from conftest import DEVICES, METHODS, quaternions
+from helpers import DEVICES, METHODS, quaternions
 from test_autodiff import _reference_rotate
 
 import quatbatch as qb

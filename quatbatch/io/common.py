@@ -80,10 +80,10 @@ def as_bytes(a: np.ndarray) -> np.ndarray:
 
 def read_exact(src: BinaryIO, buf: np.ndarray, path: Path) -> None:
     """Fill ``buf`` from ``src`` (``readinto`` may return short on pipes and network files)."""
-    view = memoryview(as_bytes(buf))
+    view = as_bytes(buf).data
     got = 0
     while got < len(view):
-        n = src.readinto(view[got:])
+        n = src.readinto(view[got:])  # type: ignore[attr-defined]  # typing.BinaryIO omits it
         if not n:
             raise InputError(f"{path}: unexpected end of file")
         got += n

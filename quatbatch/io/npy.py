@@ -102,7 +102,7 @@ class NpyFile(PointFile):
             for start in range(0, self.count, chunk_size):
                 n = min(chunk_size, self.count - start)
                 rows = rows_buf[:n]
-                if self.fortran:
+                if col_buf is not None:
                     # column-major (N, 3): three runs of N values, one per coordinate
                     for i in range(3):
                         src.seek(self.data_start + (i * self.count + start) * self.dtype.itemsize)
@@ -113,5 +113,5 @@ class NpyFile(PointFile):
                 r = transform(rows.astype(self.coord_dtype, copy=False))
                 if r is not rows:
                     rows[...] = r
-                dst.write(as_bytes(rows))
+                dst.write(as_bytes(rows).data)
                 on_chunk(n)

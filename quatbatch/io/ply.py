@@ -13,7 +13,7 @@ import shutil
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import BinaryIO
+from typing import BinaryIO, Literal
 
 import numpy as np
 import plyfile
@@ -85,7 +85,7 @@ def _repeated_name(lines: list[tuple[int, list[str]]]) -> str | None:
     """Where the header names an element twice, or one element's property twice (plyfile refuses
     both with a ValueError that names neither), as ``line N: ...``; None if it does not."""
     elements: set[str] = set()
-    element, properties = "", set()
+    element, properties = "", set[str]()
     for n, words in lines:
         if words[:1] == ["element"] and len(words) > 1:
             if words[1] in elements:
@@ -182,11 +182,12 @@ class PlyFile(PointFile):
             raise InputError(f"{path}: malformed PLY header: {repeated}")
 
         elements = list(ply.elements)
-        for i, e in enumerate(elements):
-            if e.count < 0:  # plyfile reads "element vertex -5" as it stands
+        for i, element in enumerate(elements):
+            if element.count < 0:  # plyfile reads "element vertex -5" as it stands
                 line = [n for n, words in lines if words[:1] == ["element"]][i]
                 raise InputError(
-                    f"{path}: malformed PLY header: line {line}: element {e.name!r} has a negative count ({e.count})"
+                    f"{path}: malformed PLY header: line {line}: element {element.name!r} "
+                    f"has a negative count ({element.count})"
                 )
         names = [e.name for e in elements]
         if "vertex" not in names:
@@ -237,11 +238,11 @@ class PlyFile(PointFile):
             # ASCII rows are one line each, so what precedes the vertices is a count of lines.
             return cls(vertex_start=sum(e.count for e in elements[:index]), **common)
 
-        for e in elements[:index]:
-            if any(isinstance(p, plyfile.PlyListProperty) for p in e.properties):
+        for before in elements[:index]:
+            if any(isinstance(p, plyfile.PlyListProperty) for p in before.properties):
                 # Its length is known only by reading every row: a layout no common tool writes.
                 raise InputError(
-                    f"{path}: element {e.name!r}, which has list properties, comes before 'vertex'; "
+                    f"{path}: element {before.name!r}, which has list properties, comes before 'vertex'; "
                     "quatbatch needs the vertex element first or after fixed-size elements"
                 )
         record = vertex.dtype(ply.byte_order)
@@ -428,7 +429,9 @@ def _list_element_end(f: BinaryIO, path: Path, element, byte_order: str, start: 
     Raises:
         InputError: a row that ends past the end of the file, or a negative list length.
     """
-    order = "little" if byte_order == "<" or (byte_order == "=" and np.little_endian) else "big"
+    order: Literal["little", "big"] = (
+        "little" if byte_order == "<" or (byte_order == "=" and np.little_endian) else "big"
+    )
     # each list property: (fixed bytes before it in the row, length size, signed length, item size, name)
     lists: list[tuple[int, int, bool, int, str]] = []
     fixed = 0
