@@ -92,7 +92,7 @@ def _weights(front, weights, like):
 
 
 @public
-def mean(front, q, weights=None):
+def mean(front, q, weights=None, *, out=None):
     """Markley's average of each set of rotations, over the second-last dimension: the unit
     eigenvector of the largest eigenvalue of ``sum_i w_i u_i u_i^T`` with ``u_i = q_i/||q_i||``,
     as SciPy's ``Rotation.mean`` (the rotation minimising the weighted sum of squared chordal
@@ -110,6 +110,7 @@ def mean(front, q, weights=None):
         weights: None (all 1), or a non-negative ``(..., N)`` float {array} of ``q``'s dtype; its
             shape broadcasts against ``q.shape[:-1]`` (one weight per rotation, one set of weights
             for a batch of sets, or several weightings of one set).
+        out: a contiguous {array} of the result's shape and dtype to write into.
 
     Returns:
         ``broadcast(q.shape[:-2], weights.shape[:-1]) + (4,)`` unit quaternion {array}, made
@@ -134,11 +135,11 @@ def mean(front, q, weights=None):
     q = _set_of(front, "q", q, 4)
     w = _weights(front, weights, q)
     terms = front.run(MEAN_TERMS, (q, w))
-    return front.run(TOP_EIGENVECTOR, (front.sum_axis(terms, -3),))
+    return front.run(TOP_EIGENVECTOR, (front.sum_axis(terms, -3),), out)
 
 
 @public
-def align(front, source, target, weights=None):
+def align(front, source, target, weights=None, *, out=None):
     """The rotation that best aligns each set of source vectors with its target vectors: the unit
     ``q`` minimising ``sum_i w_i ||rotate(q, a_i) - b_i||^2`` over the second-last dimension
     (SciPy's ``Rotation.align_vectors(target, source)``, the Wahba problem; no translation).
@@ -156,6 +157,7 @@ def align(front, source, target, weights=None):
         target: ``(..., N, 3)`` float {array}: the vectors ``b_i`` to reach; batch shapes broadcast.
         weights: None (all 1), or a non-negative ``(..., N)`` float {array}; the three batch
             shapes broadcast.
+        out: a contiguous {array} of the result's shape and dtype to write into.
 
     Returns:
         ``(...)`` + ``(4,)`` unit quaternion {array} (the broadcast batch without its last, set
@@ -178,4 +180,4 @@ def align(front, source, target, weights=None):
     target = _set_of(front, "target", target, 3)
     w = _weights(front, weights, source)
     m = front.sum_axis(front.run(ALIGN_TERMS, (source, target, w)), -3)
-    return front.run(TOP_EIGENVECTOR, (front.run(HORN_MATRIX, (m,)),))
+    return front.run(TOP_EIGENVECTOR, (front.run(HORN_MATRIX, (m,)),), out)

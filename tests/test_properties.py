@@ -562,7 +562,8 @@ class Op:
     ``options`` are keyword variants (``OMIT``: not passed); ``unit_only`` the option values valid
     only when every quaternion operand is unit. ``key`` maps outputs (library's and reference's
     alike, as float64 arrays) to a unique representation where the output's is not. ``out``:
-    accepts ``out=`` (for its single output); ``in_place``: the operand ``out=`` may be.
+    accepts ``out=`` (a tuple for several outputs); ``in_place``: the operand ``out=`` may be (by
+    default the first operand of the single output's trailing shape, if any).
     ``factor``: tolerance multiplier against the reference, per dtype, for ill-conditioned maps.
     """
 
@@ -573,7 +574,7 @@ class Op:
     options: Mapping[str, tuple] = field(default_factory=dict)
     unit_only: Mapping[str, tuple] = field(default_factory=dict)
     key: Callable[..., tuple[np.ndarray, ...]] | None = None
-    out: bool = False
+    out: bool = True
     in_place: str | None = None
     differentiable: bool = True
     factor: Mapping[torch.dtype, float] = field(default_factory=dict)
@@ -581,6 +582,12 @@ class Op:
     @property
     def fn(self) -> Callable:
         return getattr(qb, self.name)
+
+    @property
+    def in_place_operand(self) -> str | None:
+        if self.in_place is not None or len(self.outputs) != 1:
+            return self.in_place
+        return next((o.name for o in self.operands if o.trailing == self.outputs[0]), None)
 
     def __repr__(self):
         return f"Op({self.name})"
@@ -615,7 +622,6 @@ TABLE: tuple[Op, ...] = (
         lambda q, v, **_: _ref_rotate(q, v),
         options=ROTATION_OPTIONS,
         unit_only=UNIT_ONLY,
-        out=True,
         in_place="points",
     ),
     Op(
@@ -625,7 +631,6 @@ TABLE: tuple[Op, ...] = (
         lambda q, v, **_: _ref_rotate(q, v, frame=True),
         options=ROTATION_OPTIONS,
         unit_only=UNIT_ONLY,
-        out=True,
         in_place="points",
     ),
     Op(
@@ -639,7 +644,6 @@ TABLE: tuple[Op, ...] = (
         (Operand("matrix", (3, 3), MATRIX), V),
         ((3,),),
         lambda m, v: (np.einsum("...ij,...j->...i", m, v),),
-        out=True,
         in_place="points",
     ),
     Op("from_axis_angle", (Operand("axis", (3,), AXIS), Operand("angle", (), ANGLE)), ((4,),), _ref_from_axis_angle),
@@ -670,7 +674,6 @@ TABLE: tuple[Op, ...] = (
         lambda q, t, v, **_: _ref_transform(q, t, v),
         options=ROTATION_OPTIONS,
         unit_only=UNIT_ONLY,
-        out=True,
         in_place="points",
         factor=POSE_FACTOR,
     ),
@@ -681,7 +684,6 @@ TABLE: tuple[Op, ...] = (
         lambda q, t, v, **_: _ref_transform(q, t, v, inverse=True),
         options=ROTATION_OPTIONS,
         unit_only=UNIT_ONLY,
-        out=True,
         in_place="points",
         factor=POSE_FACTOR,
     ),
@@ -711,7 +713,6 @@ TABLE: tuple[Op, ...] = (
         (Operand("matrix", (4, 4), AFFINE_MATRIX), V),
         ((3,),),
         _ref_apply_homogeneous,
-        out=True,
         in_place="points",
         factor=POSE_FACTOR,
     ),
@@ -722,7 +723,6 @@ TABLE: tuple[Op, ...] = (
         (Operand("a", (8,), DUAL_QUAT), Operand("b", (8,), DUAL_QUAT)),
         ((8,),),
         _ref_dual_quaternion_multiply,
-        out=True,
         in_place="a",
         factor=POSE_FACTOR,
     ),
@@ -731,7 +731,6 @@ TABLE: tuple[Op, ...] = (
         (DQ, V),
         ((3,),),
         _ref_dual_quaternion_transform,
-        out=True,
         in_place="points",
         factor=POSE_FACTOR,
     ),
@@ -748,7 +747,6 @@ TABLE: tuple[Op, ...] = (
         ((4,),),
         _ref_slerp,
         key=_sign_free,
-        out=True,
         in_place="q0",
     ),
     Op(
@@ -757,7 +755,6 @@ TABLE: tuple[Op, ...] = (
         ((4,),),
         _ref_nlerp,
         key=_sign_free,
-        out=True,
         in_place="q0",
     ),
     Op(
@@ -1130,19 +1127,29 @@ def check_out(op: Op, case: Case):
     properties 1 and 2's business, so a wrong value is reported there, not twice."""
     ins = case.build(op)
     views = [b.view for b in ins]
-    want = _call(op, views, case.kwargs)[0]
+    wants = _call(op, views, case.kwargs)
     before = [_bits(b.base) for b in ins]
-    out = torch.full(tuple(want.shape), float("nan"), dtype=case.dtype)
-    assert op.fn(*views, **case.kwargs, out=out) is out
-    _close(out, want, case.dtype, len(case.batch), what=f"{op.name}: out= vs the functional result", equal_nan=True)
+    outs = tuple(torch.full(tuple(w.shape), float("nan"), dtype=w.dtype) for w in wants)
+    if len(outs) == 1:
+        assert op.fn(*views, **case.kwargs, out=outs[0]) is outs[0]
+    else:  # a tuple in, the same tuple's tensors back
+        got = op.fn(*views, **case.kwargs, out=outs)
+        assert isinstance(got, tuple) and len(got) == len(outs) and all(g is o for g, o in zip(got, outs))
+    for out, want in zip(outs, wants):
+        what = f"{op.name}: out= vs the functional result"
+        _close(out, want, case.dtype, len(case.batch), what=what, equal_nan=True)
     for b, bits, o in zip(ins, before, op.operands):
         assert torch.equal(_bits(b.base), bits), f"{op.name}(out=) modified `{o.name}`"
-    k = [o.name for o in op.operands].index(op.in_place)
+    name = op.in_place_operand
+    if name is None:  # several outputs, or no operand of the result's shape (mean, to_matrix)
+        return
+    want = wants[0]
+    k = [o.name for o in op.operands].index(name)
     if tuple(views[k].shape) == tuple(want.shape):
         target = _clone(views[k])
         args = [target if i == k else v for i, v in enumerate(views)]
         assert op.fn(*args, **case.kwargs, out=target) is target
-        _close(target, want, case.dtype, len(case.batch), what=f"{op.name}: out={op.in_place} in place", equal_nan=True)
+        _close(target, want, case.dtype, len(case.batch), what=f"{op.name}: out={name} in place", equal_nan=True)
 
 
 def check_gradients(op: Op, case: Case):
@@ -1334,7 +1341,13 @@ def test_sweep_threaded_views_give_the_result_of_contiguous_clones(op, k, batche
     _run_all(check_views_match_contiguous_clones, op, _sweep_cases(op, k, batches, layout, torch.float32, "first"))
 
 
-@pytest.mark.parametrize(("op", "k", "batches", "layout"), list(_sweep(THREADED_PATTERNS, OUT_OPS, grads=True)))
+#: the point transforms and the interpolations (the ops declared with an in-place operand)
+THREADED_GRAD_OPS = [op for op in TABLE if op.in_place is not None]
+
+
+@pytest.mark.parametrize(
+    ("op", "k", "batches", "layout"), list(_sweep(THREADED_PATTERNS, THREADED_GRAD_OPS, grads=True))
+)
 def test_sweep_threaded_gradients_through_views_match_contiguous_clones(op, k, batches, layout, threads):
     """The point transforms' backward kernels, cut into slices like their forward ones (the
     default method: the slicing is the same code for every form)."""
