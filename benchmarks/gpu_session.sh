@@ -13,9 +13,10 @@
 #   3. carry [.devwheels/WHEEL]:  bash benchmarks/gpu_session.sh collect
 #      (waits for the benchmark, up to ~9.5 min, then copies its report, JSON and plots to $OUT;
 #      call it again if it says the run is still going)
-# Phases `test` and `bench` run either part in the foreground.
+# Phases `test` and `bench` run either part in the foreground; `all` runs both in one call
+# (the tests time-limited by TEST_S), for when device time is short.
 set -uo pipefail
-phase=${1:?usage: gpu_session.sh test|bench|start|collect [extra benchmark args]}
+phase=${1:?usage: gpu_session.sh all|test|bench|start|collect [extra benchmark args]}
 shift
 out=${OUT:-/tmp/out}
 bg=/tmp/quatbatch-bench  # the background benchmark's folder (outlives a call, not the machine)
@@ -55,6 +56,14 @@ run_bench() {  # $1: output folder
 }
 
 case "$phase" in
+all)
+    # one call in the foreground: the tests (cut off after $TEST_S seconds, default 240, so that
+    # the benchmark still fits the call's 10 minutes), then the benchmark with the extra arguments
+    describe
+    timeout "${TEST_S:-240}" bash -c "$(declare -f run_tests); out=$out run_tests"
+    echo "tests exit $?" | tee -a "$out/gpu.txt"
+    run_bench "$out" "$@"
+    ;;
 test)
     describe
     run_tests
