@@ -29,8 +29,7 @@ from quatbatch._runtime import warp_device
 from quatbatch._torch import device_name
 
 from . import warp_kernels
-from .cases import Case
-from .inputs import Inputs
+from .cases import Case, Inputs
 
 #: angle of each composed step, radians (about 0.06 degrees: "small rotations")
 DRIFT_ANGLE = 1e-3

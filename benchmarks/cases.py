@@ -1,420 +1,211 @@
-"""The registry of measured cases: each builds a zero-argument callable on prepared inputs.
+"""The measured cases, their memory traffic and their inputs, as data tables.
 
-A case's ``build(inputs)`` does every conversion it needs (through the cached derived forms of
-``Inputs``) and returns the callable the timer calls repeatedly; the callable returns its result
-so the accuracy pass can reuse it. Adding a case (the lead's "scalar vs blocked kernel", say) is
-one ``register(Case(...))`` call; names are ``group/what`` and ``--only`` filters on them.
+A case is one row of ``CASES``: a name (``group/what``, what ``--only`` matches), a label, a group
+(the report's tables and plot panels), a ``build(inputs)`` that does every conversion outside the
+timed region and returns the timed zero-argument callable, and the key of its memory traffic in
+``TRAFFIC``. Adding a case is adding one row.
 
-Groups (they decide the report's tables and plot panels):
+Traffic (``TRAFFIC``) is what a case must move per point, one ``"reads > writes"`` pass after
+another, each operand named with its scalar count (``"q4 v3 > out3"``: a quaternion and a point
+read, a point written: 40 B in float32); ``scale`` counts storage narrower than the block's dtype
+(float16 in a float32 block). It sets the case's **floor**: a plain torch copy moving the same
+bytes over the same working set (``floor_callable``). Efficiency = floor time / case time.
 
-* ``form``: quatbatch's forms, one quaternion per point (``qb.rotate`` per method, with and
-  without ``assume_unit``; ``apply_matrix`` with R precomputed; ``rotate_axis_angle``);
-* ``peer``: the same work by other libraries or re-implementations (``peers.py``);
-* ``shared`` / ``shared-peer``: one quaternion of shape ``(4,)`` for all ``(N, 3)`` points, and
-  torch's ``points @ R.T``;
-* ``grad`` / ``grad-peer``: forward plus backward with a real random output gradient, through
-  ``torch.autograd.grad`` (gradients returned, not accumulated into ``.grad``);
-* ``threads``: the default method on one CPU thread (``qb.set_num_threads(1)``, restored after
-  every call);
-* ``compose``: composing rotations, quaternion product vs 3x3 matrix product;
-* ``half``: quatbatch's forms on float16 (and one bfloat16) storage, computed in float32 inside
-  the kernel: half the bytes of float32 (float32 blocks only; the floor is the half bytes);
-* ``graph``: small batches replayed from a CUDA graph (``torch.cuda.CUDAGraph``), quatbatch and
-  the plain-torch peers alike, against the same calls launched one by one (CUDA only, the
-  small-batch suite only);
-* ``reference``: what a fresh output costs by itself (allocation and first write), for reading
-  the others.
-
-``tier``: ``"all"`` cases run at every size; ``"slow"`` ones (the slow peers) only up to
-``Config.slow_max_n`` and at the reference size.
+The peers marked "re-impl." are plain-torch re-implementations written after the libraries' public
+code (pytorch3d needs a matching compiled build, Isaac Lab needs Isaac Sim): pytorch3d's
+``quaternion_apply`` (two Hamilton products, ``quaternion_invert`` by sign flips) and Isaac Lab's
+``quat_apply`` (``t = 2 u x v; v + w t + u x t``, scalar first, plain instead of
+``torch.jit.script``, which does not fuse on the CPU).
 """
 
 from __future__ import annotations
 
 import fnmatch
+import re
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from functools import cached_property
 
 import torch
 
 import quatbatch as qb
 
-from . import floor, peers
-from .inputs import Inputs
-
 METHODS = ("sandwich", "rodrigues", "matrix")
+DEFAULT = qb.DEFAULT_METHOD
+#: the groups, in the order the report's tables and the bar chart list them, with their titles
+GROUPS = {
+    "form": "quatbatch, one quaternion per point",
+    "out": "quatbatch into out= (allocated once)",
+    "peer": "peers, one quaternion per point",
+    "shared": "quatbatch, one shared quaternion",
+    "shared-peer": "peer, one shared matrix",
+    "grad": "quatbatch, forward + backward",
+    "grad-peer": "peer, forward + backward",
+    "threads": "quatbatch, one thread",
+    "codegen": "one rotation compiled four ways (one thread, output allocated beforehand)",
+    "compose": "composing rotations",
+    "half": "quatbatch, half-precision storage (computed in float32)",
+    "graph": "small batches replayed from a CUDA graph",
+    "reference": "reference",
+}
+
+#: key: (passes "reads > writes", separated by ";", each operand with its scalars per point; scale)
+TRAFFIC = {
+    "forward": ("q4 v3 > out3", 1.0),
+    "shared": ("v3 > out3", 1.0),
+    "matrix": ("R9 v3 > out3", 1.0),
+    "forward_backward": ("q4 v3 > out3; q4 v3 dout3 > dq4 dv3", 1.0),
+    "compose_quaternion": ("p4 q4 > pq4", 1.0),
+    "compose_matrix": ("A9 B9 > AB9", 1.0),
+    "half": ("q4 v3 > out3", 0.5),
+}
+
+
+def traffic(key: str) -> dict:
+    """``TRAFFIC[key]`` as JSON: the spec, ``passes`` [[read, written] scalars per point], the
+    ``working_set`` (distinct scalars per point touched) and the ``scale``."""
+    spec, scale = TRAFFIC[key]
+    passes, seen = [], {}
+    for p in spec.split(";"):
+        sides = [[(name, int(k)) for name, k in re.findall(r"([A-Za-z]+)(\d+)", side)] for side in p.split(">")]
+        seen.update(x for side in sides for x in side)
+        passes.append([scale * sum(c for _, c in side) for side in sides])
+    return {"spec": spec, "scale": scale, "passes": passes, "working_set": scale * sum(seen.values())}
+
+
+def bytes_per_point(t: dict, itemsize: int) -> int:
+    return round(sum(r + w for r, w in t["passes"]) * itemsize)
+
+
+def floor_callable(t: dict, n: int, dtype: torch.dtype, device) -> Callable[[], object]:
+    """One ``dst.copy_(src)`` per pass, each moving half the pass's scalars one way (so source plus
+    destination span the case's working set); buffers allocated and touched here, untimed."""
+    pairs = [
+        (torch.rand(m, dtype=dtype, device=device), torch.zeros(m, dtype=dtype, device=device))
+        for m in (max(1, round(n * (r + w) / 2)) for r, w in t["passes"])
+    ]
+
+    def copy_all():
+        for src, dst in pairs:
+            dst.copy_(src)
+
+    return copy_all
+
+
+class Inputs:
+    """``n`` unit quaternions (scalar first) and points from seed ``seed`` (drawn on the CPU, the
+    same values on every device), and the derived forms a case needs, each built once."""
+
+    def __init__(self, n: int, dtype: torch.dtype, device, seed: int = 0):
+        self.n, self.dtype, self.device = n, dtype, torch.device(device)
+        self._g = g = torch.Generator().manual_seed(seed)
+        self.q = qb.random(n, dtype=dtype, generator=g).to(self.device)
+        self.points = torch.randn(n, 3, dtype=dtype, generator=g).to(self.device)
+        self.grad_out = torch.randn(n, 3, dtype=dtype, generator=g).to(self.device)
+        self.q_shared = qb.random((), dtype=dtype, generator=g).to(self.device)  # shape (4,)
+
+    matrices = cached_property(lambda s: qb.to_matrix(s.q))
+    matrix_shared = cached_property(lambda s: qb.to_matrix(s.q_shared))
+    axis_angle = cached_property(lambda s: qb.to_axis_angle(s.q))
+    q_leaf = cached_property(lambda s: s.q.clone().requires_grad_(True))
+    points_leaf = cached_property(lambda s: s.points.clone().requires_grad_(True))
+    q_other = cached_property(lambda s: qb.random(s.n, dtype=s.dtype, generator=s._g).to(s.device))
+    matrices_other = cached_property(lambda s: qb.to_matrix(s.q_other))
+    q_xyzw = cached_property(lambda s: qb.wxyz_to_xyzw(s.q).contiguous())  # roma's, Warp's, SciPy's order
+    numpy_points = cached_property(lambda s: s.points.cpu().numpy())
+
+    @cached_property
+    def scipy_rotation(self):
+        from scipy.spatial.transform import Rotation
+
+        return Rotation.from_quat(self.q.cpu().numpy(), scalar_first=True)
+
+
+def sets_needed(device: torch.device, working_set_bytes: int, cache_bytes: int | None, max_sets: int = 256) -> int:
+    """Input sets a CUDA loop cycles through so no call finds its inputs in L2 (together twice the
+    cache); one on the CPU, where the report states each working set's cache level instead."""
+    if device.type != "cuda" or not cache_bytes or working_set_bytes <= 0:
+        return 1
+    return int(min(max_sets, max(1, -(-2 * cache_bytes // working_set_bytes))))
+
+
+# --- peers --------------------------------------------------------------------------------
+
+
+def _hamilton(a, b):
+    aw, ax, ay, az = torch.unbind(a, -1)
+    bw, bx, by, bz = torch.unbind(b, -1)
+    # fmt: off
+    return torch.stack(
+        (aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
+         aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw), -1)
+    # fmt: on
 
-#: the groups, in the order the report's tables and the bar chart list them
-GROUP_ORDER = (
-    "form",
-    "out",
-    "peer",
-    "shared",
-    "shared-peer",
-    "grad",
-    "grad-peer",
-    "threads",
-    "codegen",
-    "compose",
-    "half",
-    "graph",
-    "reference",
-)
-
-
-@dataclass(frozen=True)
-class Case:
-    """One measured thing.
-
-    Attributes:
-        name: ``group/what``, unique; ``--only`` matches it.
-        label: the row label in the report.
-        group: see the module docstring.
-        build: inputs -> the timed callable (conversions happen in ``build``, not in the call).
-        traffic: the scalars per point it must move (sets its floor); None: no floor.
-        tier: ``"all"`` or ``"slow"`` (fewer sizes).
-        devices: where it can run.
-        latency: also measured in the small-batch suite.
-        sweep: measured in the size sweep (False: the small-batch suite only).
-        dtypes: the block dtypes it runs in (None: every dtype of the run).
-        reference: what its output should equal, for the accuracy table: ``"per_point"``
-            (rotation by ``inputs.q``), ``"shared"`` (by ``inputs.q_shared``), ``"axis_angle"``;
-            None: not a rotated-points output.
-        note: a caveat printed under the tables.
-    """
-
-    name: str
-    label: str
-    group: str
-    build: Callable[[Inputs], Callable[[], object]]
-    traffic: floor.Traffic | None
-    tier: str = "all"
-    devices: tuple[str, ...] = ("cpu", "cuda")
-    latency: bool = False
-    sweep: bool = True
-    dtypes: tuple[str, ...] | None = None
-    reference: str | None = None
-    note: str = ""
-
-
-CASES: list[Case] = []
-
-
-def register(case: Case) -> Case:
-    """Add ``case`` to the registry (names must be unique)."""
-    if any(c.name == case.name for c in CASES):
-        raise ValueError(f"a case named {case.name!r} is already registered")
-    CASES.append(case)
-    return case
-
-
-def select(device: str, only: Sequence[str] | None = None) -> list[Case]:
-    """The cases that run on ``device`` and match one of the ``only`` glob patterns (all if None)."""
-    out = [c for c in CASES if device in c.devices]
-    if only:
-        out = [c for c in out if any(fnmatch.fnmatchcase(c.name, p) for p in only)]
-    return out
 
+def pytorch3d_quaternion_apply(quaternion, point):
+    """Re-implementation of pytorch3d's ``quaternion_apply``: ``q (0, v) q*``."""
+    point_q = torch.cat((point.new_zeros(point.shape[:-1] + (1,)), point), -1)
+    inverse = quaternion * quaternion.new_tensor([1, -1, -1, -1])
+    return _hamilton(_hamilton(quaternion, point_q), inverse)[..., 1:]
 
-def by_name(name: str) -> Case:
-    for c in CASES:
-        if c.name == name:
-            return c
-    raise KeyError(name)
-
-
-# ------------------------------------------------------------------------------------------
-# quatbatch, one quaternion per point
-# ------------------------------------------------------------------------------------------
-
-
-def _rotate(method: str, assume_unit: bool):
-    def build(x: Inputs):
-        q, v = x.q, x.points
-        return lambda: qb.rotate(q, v, method=method, assume_unit=assume_unit)
-
-    return build
-
-
-for _m in METHODS:
-    for _unit in (False, True):
-        register(
-            Case(
-                name=f"rotate/{_m}" + ("+unit" if _unit else ""),
-                label=f"qb.rotate {_m}" + (", assume_unit" if _unit else ""),
-                group="form",
-                build=_rotate(_m, _unit),
-                traffic=floor.FORWARD,
-                latency=not _unit,
-                reference="per_point",
-            )
-        )
-
-
-def _apply_matrix(x: Inputs):
-    m, v = x.matrices, x.points
-    return lambda: qb.apply_matrix(m, v)
-
-
-register(
-    Case(
-        "apply_matrix",
-        "qb.apply_matrix, R precomputed",
-        "form",
-        _apply_matrix,
-        floor.MATRIX,
-        reference="per_point",
-        note="R is built by qb.to_matrix outside the timed region; it moves 9 scalars per point where a quaternion moves 4.",
-    )
-)
-
-
-def _axis_angle(x: Inputs):
-    (axis, angle), v = x.axis_angle, x.points
-    return lambda: qb.rotate_axis_angle(axis, angle, v)
-
-
-register(
-    Case("rotate_axis_angle", "qb.rotate_axis_angle", "form", _axis_angle, floor.AXIS_ANGLE, reference="axis_angle")
-)
-
-# ------------------------------------------------------------------------------------------
-# Peers, one quaternion per point
-# ------------------------------------------------------------------------------------------
-
-
-def _roma(x: Inputs):
-    q, v = x.q_xyzw, x.points
-    return lambda: peers.roma_quat_action(q, v)
-
-
-def _pytorch3d(x: Inputs):
-    q, v = x.q, x.points
-    return lambda: peers.pytorch3d_quaternion_apply(q, v)
-
-
-def _isaaclab(x: Inputs):
-    q, v = x.q, x.points
-    return lambda: peers.isaaclab_quat_apply(q, v)
-
-
-def _scipy(x: Inputs):
-    rot, v = x.scipy_rotation, x.numpy_points
-    return lambda: rot.apply(v)
-
-
-def _einsum(x: Inputs):
-    m, v = x.matrices, x.points
-    return lambda: peers.einsum_matrix(m, v)
-
-
-def _warp(x: Inputs):
-    return peers.warp_builtin(x.q_xyzw, x.points)
-
-
-register(
-    Case("peer/roma", "roma.quat_action", "peer", _roma, floor.FORWARD, "slow", latency=True, reference="per_point")
-)
-register(
-    Case(
-        "peer/pytorch3d-style",
-        "pytorch3d-style quaternion_apply (re-impl.)",
-        "peer",
-        _pytorch3d,
-        floor.FORWARD,
-        "slow",
-        latency=True,
-        reference="per_point",
-        note="a plain-torch re-implementation of pytorch3d's quaternion_apply, not pytorch3d itself",
-    )
-)
-register(
-    Case(
-        "peer/isaaclab-style",
-        "Isaac-Lab-style quat_apply (re-impl.)",
-        "peer",
-        _isaaclab,
-        floor.FORWARD,
-        "slow",
-        latency=True,
-        reference="per_point",
-        note="a plain-torch re-implementation of Isaac Lab's quat_apply, not Isaac Lab itself",
-    )
-)
-register(
-    Case(
-        "peer/scipy",
-        "SciPy Rotation.apply",
-        "peer",
-        _scipy,
-        floor.FORWARD,
-        "slow",
-        devices=("cpu",),
-        latency=True,
-        reference="per_point",
-        note="numpy arrays in and out; SciPy computes in float64 whatever the input dtype",
-    )
-)
-register(
-    Case(
-        "peer/einsum",
-        "torch.einsum with R precomputed",
-        "peer",
-        _einsum,
-        floor.MATRIX,
-        "slow",
-        latency=True,
-        reference="per_point",
-        note="R built outside the timed region, like apply_matrix",
-    )
-)
-register(
-    Case(
-        "peer/warp-quat_rotate",
-        "Warp kernel, wp.quat_rotate per point",
-        "peer",
-        _warp,
-        floor.FORWARD,
-        latency=True,
-        reference="per_point",
-        note="a plain Warp kernel: xyzw wp.quat arrays, one serial CPU launch, output allocated by torch per call",
-    )
-)
-
-# ------------------------------------------------------------------------------------------
-# The same, into an output allocated once (out=): the kernel's own speed, without the page
-# faults a fresh large CPU result costs on every call (see reference/new-output)
-# ------------------------------------------------------------------------------------------
-
-
-def _into(method: str, shared: bool):
-    def build(x: Inputs):
-        q, v = (x.q_shared if shared else x.q), x.points
-        out = torch.empty_like(v).fill_(0)
-        return lambda: qb.rotate(q, v, method=method, out=out)
-
-    return build
-
-
-for _m in METHODS:
-    for _shared_q in (False, True):
-        register(
-            Case(
-                f"out/{'shared-' if _shared_q else ''}{_m}",
-                f"qb.rotate {_m}, {'q of shape (4,), ' if _shared_q else ''}out= allocated once",
-                "out",
-                _into(_m, _shared_q),
-                floor.SHARED if _shared_q else floor.FORWARD,
-                reference="shared" if _shared_q else "per_point",
-            )
-        )
-
-
-# ------------------------------------------------------------------------------------------
-# One quaternion shared by all points
-# ------------------------------------------------------------------------------------------
-
-
-def _shared(method: str):
-    def build(x: Inputs):
-        q, v = x.q_shared, x.points
-        return lambda: qb.rotate(q, v, method=method)
-
-    return build
-
-
-for _m in METHODS:
-    register(
-        Case(
-            f"shared/{_m}",
-            f"qb.rotate {_m}, q of shape (4,)",
-            "shared",
-            _shared(_m),
-            floor.SHARED,
-            latency=_m == qb.DEFAULT_METHOD,
-            reference="shared",
-        )
-    )
-
-
-def _matmul_shared(x: Inputs):
-    v, m = x.points, x.matrix_shared
-    return lambda: peers.matmul_shared(v, m)
-
-
-register(
-    Case(
-        "shared-peer/points@R.T",
-        "torch points @ R.T",
-        "shared-peer",
-        _matmul_shared,
-        floor.SHARED,
-        latency=True,
-        reference="shared",
-    )
-)
-
-# ------------------------------------------------------------------------------------------
-# Forward + backward
-# ------------------------------------------------------------------------------------------
-
-
-def _grad(method: str):
-    def build(x: Inputs):
-        q, v, g = x.q_leaf, x.points_leaf, x.grad_out
-
-        def call():
-            out = qb.rotate(q, v, method=method)
-            return torch.autograd.grad(out, (q, v), g)
-
-        return call
-
-    return build
-
-
-for _m in METHODS:
-    register(
-        Case(
-            f"grad/{_m}",
-            f"qb.rotate {_m}, forward + backward",
-            "grad",
-            _grad(_m),
-            floor.FORWARD_BACKWARD,
-            latency=_m == qb.DEFAULT_METHOD,
-        )
-    )
-
-
-def _grad_isaaclab(x: Inputs):
-    q, v, g = x.q_leaf, x.points_leaf, x.grad_out
+
+def isaaclab_quat_apply(quat, vec):
+    """Re-implementation of Isaac Lab's ``quat_apply``: ``t = 2 u x v; v + w t + u x t``."""
+    shape, quat, vec = vec.shape, quat.reshape(-1, 4), vec.reshape(-1, 3)
+    xyz = quat[:, 1:]
+    t = xyz.cross(vec, dim=-1) * 2
+    return (vec + quat[:, 0:1] * t + xyz.cross(t, dim=-1)).view(shape)
+
+
+def _roma(x):
+    import roma
+
+    return lambda q=x.q_xyzw, v=x.points: roma.quat_action(q, v, is_normalized=True)
+
+
+def _warp(x):
+    """Warp's built-in ``wp.quat_rotate`` once per point (inputs wrapped once; each call allocates
+    its output with torch and launches one kernel, on torch's stream on CUDA)."""
+    import warp as wp
+
+    from . import warp_kernels as wk
+
+    scalar = wp.float64 if x.dtype == torch.float64 else wp.float32
+    wp.init()
+    device = wp.device_from_torch(x.device)
+    stream = wp.stream_from_torch(torch.cuda.current_stream(x.device)) if x.device.type == "cuda" else None
+    qa = wp.from_torch(x.q_xyzw, dtype=wk.QUAT[scalar], requires_grad=False)
+    va = wp.from_torch(x.points, dtype=wk.VEC3[scalar], requires_grad=False)
 
     def call():
-        return torch.autograd.grad(peers.isaaclab_quat_apply(q, v), (q, v), g)
+        out = torch.empty_like(x.points)
+        oa = wp.from_torch(out, dtype=wk.VEC3[scalar], requires_grad=False)
+        wp.launch(wk.warp_quat_rotate, dim=x.n, inputs=[qa, va, oa], device=device, stream=stream, record_tape=False)
+        return out
 
     return call
 
 
-register(
-    Case(
-        "grad-peer/isaaclab-style",
-        "Isaac-Lab-style quat_apply, forward + backward",
-        "grad-peer",
-        _grad_isaaclab,
-        floor.FORWARD_BACKWARD,
-        "slow",
-        latency=True,
-    )
-)
-
-# ------------------------------------------------------------------------------------------
-# Threads, composition, reference
-# ------------------------------------------------------------------------------------------
+# --- builders -----------------------------------------------------------------------------
 
 
-def _one_thread(x: Inputs):
-    q, v = x.q, x.points
+def _rotate(method, unit=False, shared=False, out=False, dtype=None):
+    def build(x):
+        q, v = (x.q_shared if shared else x.q), x.points
+        if dtype is not None:
+            q, v = q.to(dtype), v.to(dtype)
+        o = torch.empty_like(v).fill_(0) if out else None
+        return lambda: qb.rotate(q, v, method=method, assume_unit=unit, out=o)
 
-    def call():
+    return build
+
+
+def _grad(fn):
+    return lambda x: lambda q=x.q_leaf, v=x.points_leaf, g=x.grad_out: torch.autograd.grad(fn(q, v), (q, v), g)
+
+
+def _one_thread(x):
+    def call(q=x.q, v=x.points):
         qb.set_num_threads(1)
         try:
             return qb.rotate(q, v)
@@ -424,54 +215,11 @@ def _one_thread(x: Inputs):
     return call
 
 
-register(
-    Case(
-        f"threads/{qb.DEFAULT_METHOD}@1",
-        f"qb.rotate {qb.DEFAULT_METHOD}, 1 thread",
-        "threads",
-        _one_thread,
-        floor.FORWARD,
-        devices=("cpu",),
-    )
-)
-
-
-def _compose_quaternion(x: Inputs):
-    p, q = x.q_other, x.q
-    return lambda: qb.multiply(p, q)
-
-
-def _compose_matrix(x: Inputs):
-    a, b = x.matrices_other, x.matrices
-    return lambda: torch.matmul(a, b)
-
-
-register(
-    Case(
-        "compose/quaternion",
-        "qb.multiply (quaternion product)",
-        "compose",
-        _compose_quaternion,
-        floor.COMPOSE_QUATERNION,
-        "slow",
-    )
-)
-register(
-    Case(
-        "compose/matrix", "torch.matmul (3x3 matrix product)", "compose", _compose_matrix, floor.COMPOSE_MATRIX, "slow"
-    )
-)
-
-
-# ------------------------------------------------------------------------------------------
-# Code generation on the CPU: one rotation (the library's rotate_rodrigues @wp.func) compiled
-# four ways, each one launch on one thread into an output allocated beforehand, so that only the
-# generated loop differs (benchmarks/codegen.py counts its SIMD instructions).
-# ------------------------------------------------------------------------------------------
-
-
 def _codegen(variant: str):
-    def build(x: Inputs):
+    """One launch of the library's ``rotate_rodrigues`` compiled four ways, on one thread, into an
+    output allocated beforehand: only the generated loop differs."""
+
+    def build(x):
         import warp as wp
 
         from quatbatch._rotation import library_kernel
@@ -481,166 +229,148 @@ def _codegen(variant: str):
 
         ensure_init()
         out = torch.empty_like(x.points).fill_(0)
-        scalar = wp.float64 if x.dtype == torch.float64 else wp.float32
-        vec = {"vec3": wp.types.vector(3, scalar), "vec4": wp.types.vector(4, scalar)}
-
-        def flat(t):
-            return wp.from_torch(t.reshape(-1), dtype=scalar, requires_grad=False)
-
+        s = wp.float64 if x.dtype == torch.float64 else wp.float32
+        flat = [wp.from_torch(t.reshape(-1), dtype=s, requires_grad=False) for t in (x.q, x.points, out)]
         if variant == "vec-typed":
-            kernel, dim = wk.rodrigues_vec_typed, x.n
-            args = [wp.from_torch(x.q, dtype=vec["vec4"]), wp.from_torch(x.points, dtype=vec["vec3"])]
-            args = [*args, wp.from_torch(out, dtype=vec["vec3"])]
+            vec = (wp.types.vector(4, s), wp.types.vector(3, s), wp.types.vector(3, s))
+            kernel, dim, args = (
+                wk.rodrigues_vec_typed,
+                x.n,
+                [wp.from_torch(t, dtype=d) for t, d in zip((x.q, x.points, out), vec)],
+            )
         elif variant == "blocked-8":
             if x.n % wk.BLOCK:
                 raise ValueError(f"the blocked variant needs N divisible by {wk.BLOCK}")
-            kernel, dim, args = wk.rodrigues_blocked, x.n // wk.BLOCK, [flat(x.q), flat(x.points), flat(out)]
+            kernel, dim, args = wk.rodrigues_blocked, x.n // wk.BLOCK, flat
         elif variant == "start-offset":
-            kernel, dim, args = wk.rodrigues_start_offset, x.n, [flat(x.q), flat(x.points), flat(out), 0]
+            kernel, dim, args = wk.rodrigues_start_offset, x.n, [*flat, 0]
         else:  # the library's kernel, as qb.rotate launches it on each CPU thread's slice
-            kernel, dim = library_kernel(scalar), x.n
-            args = [flat(x.q), flat(x.points), flat(out), 0, wp.vec4i(1, 1, 1, 1), wp.vec4i(), wp.vec4i()]
-        cmd = wp.launch(kernel, dim=dim, inputs=args, device="cpu", record_tape=False, record_cmd=True)
-        return cmd.launch
+            kernel, dim, args = library_kernel(s), x.n, [*flat, 0, wp.vec4i(1, 1, 1, 1), wp.vec4i(), wp.vec4i()]
+        return wp.launch(kernel, dim=dim, inputs=args, device="cpu", record_tape=False, record_cmd=True).launch
 
     return build
 
 
-CODEGEN_VARIANTS = {
+def _captured(make):
+    """``make(x)``'s call captured once into a CUDA graph (warmed up on a side stream first, torch's
+    recipe); the timed call replays it."""
+
+    def build(x):
+        fn = make(x)
+        side = torch.cuda.Stream()
+        side.wait_stream(torch.cuda.current_stream())
+        with torch.cuda.stream(side):
+            fn()  # builds kernels and records quatbatch's launch commands outside the capture
+        torch.cuda.current_stream().wait_stream(side)
+        graph = torch.cuda.CUDAGraph()
+        with torch.cuda.graph(graph):
+            fn()
+        return graph.replay
+
+    return build
+
+
+@dataclass(frozen=True)
+class Case:
+    """One measured thing. ``tier="slow"``: only up to ``Config.slow_max_n`` and at the reference
+    size; ``latency``: also in the small-batch suite; ``sweep=False``: only there; ``dtypes``: the
+    block dtypes it runs in (None: all); ``reference``: what its output equals for the accuracy
+    table (``per_point``, ``shared``, ``axis_angle``; None: not rotated points)."""
+
+    name: str
+    label: str
+    group: str
+    build: Callable[[Inputs], Callable[[], object]]
+    traffic: str | None
+    tier: str = "all"
+    devices: tuple[str, ...] = ("cpu", "cuda")
+    latency: bool = False
+    sweep: bool = True
+    dtypes: tuple[str, ...] | None = None
+    reference: str | None = None
+    note: str = ""
+
+
+# fmt: off
+CPU, CUDA, PP = ("cpu",), ("cuda",), "per_point"
+_REIMPL = "a plain-torch re-implementation of {}, not {} itself"
+CODEGEN = {
     "library": "quatbatch's kernel: flat arrays, bare thread index (1 thread)",
     "start-offset": "the same with start + wp.tid() (1 thread)",
     "blocked-8": "8 points per thread, unrolled with wp.static (1 thread)",
     "vec-typed": "vec4/vec3 arrays, one point per thread (1 thread)",
 }
-for _variant, _label in CODEGEN_VARIANTS.items():
-    register(
-        Case(
-            f"codegen/{_variant}",
-            _label,
-            "codegen",
-            _codegen(_variant),
-            floor.FORWARD,
-            devices=("cpu",),
-            note="one launch on one thread, output allocated beforehand: only the generated loop differs"
-            if _variant == "library"
-            else "",
-        )
-    )
+CASES = [
+    *(Case(f"rotate/{m}" + "+unit" * u, f"qb.rotate {m}" + ", assume_unit" * u, "form", _rotate(m, u), "forward",
+           latency=not u, reference=PP) for m in METHODS for u in (False, True)),
+    Case("apply_matrix", "qb.apply_matrix, R precomputed", "form",
+         lambda x: lambda m=x.matrices, v=x.points: qb.apply_matrix(m, v), "matrix", reference=PP,
+         note="R is built by qb.to_matrix outside the timed region; it moves 9 scalars per point where a quaternion moves 4"),
+    Case("rotate_axis_angle", "qb.rotate_axis_angle", "form",
+         lambda x: lambda a=x.axis_angle, v=x.points: qb.rotate_axis_angle(*a, v), "forward", reference="axis_angle",
+         note="axis (3) and angle (1) read in place of the quaternion (4): the forward bytes"),
+    Case("peer/roma", "roma.quat_action", "peer", _roma, "forward", "slow", latency=True, reference=PP),
+    Case("peer/pytorch3d-style", "pytorch3d-style quaternion_apply (re-impl.)", "peer",
+         lambda x: lambda q=x.q, v=x.points: pytorch3d_quaternion_apply(q, v), "forward", "slow", latency=True,
+         reference=PP, note=_REIMPL.format("pytorch3d's quaternion_apply", "pytorch3d")),
+    Case("peer/isaaclab-style", "Isaac-Lab-style quat_apply (re-impl.)", "peer",
+         lambda x: lambda q=x.q, v=x.points: isaaclab_quat_apply(q, v), "forward", "slow", latency=True,
+         reference=PP, note=_REIMPL.format("Isaac Lab's quat_apply", "Isaac Lab")),
+    Case("peer/scipy", "SciPy Rotation.apply", "peer", lambda x: lambda r=x.scipy_rotation, v=x.numpy_points: r.apply(v),
+         "forward", "slow", CPU, latency=True, reference=PP,
+         note="numpy arrays in and out; SciPy computes in float64 whatever the input dtype"),
+    Case("peer/einsum", "torch.einsum with R precomputed", "peer",
+         lambda x: lambda m=x.matrices, v=x.points: torch.einsum("nij,nj->ni", m, v), "matrix", "slow", latency=True,
+         reference=PP, note="R built outside the timed region, like apply_matrix"),
+    Case("peer/warp-quat_rotate", "Warp kernel, wp.quat_rotate per point", "peer", _warp, "forward", latency=True,
+         reference=PP, note="a plain Warp kernel: xyzw wp.quat arrays, one serial CPU launch, output allocated by torch per call"),
+    # into an output allocated once: the kernel's own speed, without a fresh large result's page faults
+    *(Case(f"out/{'shared-' * s}{m}", f"qb.rotate {m}, {'q of shape (4,), ' * s}out= allocated once", "out",
+           _rotate(m, shared=s, out=True), "shared" if s else "forward", reference="shared" if s else PP)
+      for m in METHODS for s in (False, True)),
+    *(Case(f"shared/{m}", f"qb.rotate {m}, q of shape (4,)", "shared", _rotate(m, shared=True), "shared",
+           latency=m == DEFAULT, reference="shared") for m in METHODS),
+    Case("shared-peer/points@R.T", "torch points @ R.T", "shared-peer",
+         lambda x: lambda v=x.points, m=x.matrix_shared: v @ m.T, "shared", latency=True, reference="shared"),
+    # forward + backward with a random output gradient, gradients returned (torch.autograd.grad)
+    *(Case(f"grad/{m}", f"qb.rotate {m}, forward + backward", "grad",
+           _grad(lambda q, v, m=m: qb.rotate(q, v, method=m)), "forward_backward", latency=m == DEFAULT) for m in METHODS),
+    Case("grad-peer/isaaclab-style", "Isaac-Lab-style quat_apply, forward + backward", "grad-peer",
+         _grad(isaaclab_quat_apply), "forward_backward", "slow", latency=True),
+    Case(f"threads/{DEFAULT}@1", f"qb.rotate {DEFAULT}, 1 thread", "threads", _one_thread, "forward", devices=CPU),
+    *(Case(f"codegen/{k}", label, "codegen", _codegen(k), "forward", devices=CPU,
+           note="one launch on one thread, output allocated beforehand: only the generated loop differs" * (k == "library"))
+      for k, label in CODEGEN.items()),
+    Case("compose/quaternion", "qb.multiply (quaternion product)", "compose",
+         lambda x: lambda p=x.q_other, q=x.q: qb.multiply(p, q), "compose_quaternion", "slow"),
+    Case("compose/matrix", "torch.matmul (3x3 matrix product)", "compose",
+         lambda x: lambda a=x.matrices_other, b=x.matrices: torch.matmul(a, b), "compose_matrix", "slow"),
+    *(Case(f"half/{m}", f"qb.rotate {m}, float16 storage", "half", _rotate(m, dtype=torch.float16), "half",
+           dtypes=("float32",), note="float16 q and points, computed in float32 in the kernel, float16 result; "
+           "floor: the half bytes" * (m == "sandwich")) for m in METHODS),
+    Case(f"half/bfloat16-{DEFAULT}", f"qb.rotate {DEFAULT}, bfloat16 storage", "half",
+         _rotate(DEFAULT, dtype=torch.bfloat16), "half", dtypes=("float32",)),
+    # CUDA graphs for small batches (pytorch3d's quaternion_invert copies a constant from the host on
+    # every call, which a graph cannot capture: its style runs launched directly only)
+    Case(f"graph/{DEFAULT}", f"qb.rotate {DEFAULT} into out=, CUDA graph replay", "graph",
+         _captured(_rotate(DEFAULT, out=True)), "forward", devices=CUDA, latency=True, sweep=False),
+    Case(f"graph/grad-{DEFAULT}", f"qb.rotate {DEFAULT}, forward + backward, CUDA graph replay", "graph",
+         _captured(_grad(qb.rotate)), "forward_backward", devices=CUDA, latency=True, sweep=False),
+    Case("graph/isaaclab-style", "Isaac-Lab-style quat_apply, CUDA graph replay", "graph",
+         _captured(lambda x: lambda q=x.q, v=x.points: isaaclab_quat_apply(q, v)), "forward", devices=CUDA,
+         latency=True, sweep=False),
+    Case("reference/new-output", "torch.empty_like(points).fill_(0)", "reference",
+         lambda x: lambda v=x.points: torch.empty_like(v).fill_(0), None,
+         note="the cost of a fresh (N, 3) output alone: allocation, page faults on first write, the write"),
+]
+# fmt: on
+assert len({c.name for c in CASES}) == len(CASES), "case names must be unique"
 
 
-# ------------------------------------------------------------------------------------------
-# Half-precision storage (float32 blocks): the same rotation on half the bytes
-# ------------------------------------------------------------------------------------------
+def select(device: str, only: Sequence[str] | None = None) -> list[Case]:
+    """The cases that run on ``device`` and match one of the ``only`` glob patterns (all if None)."""
+    return [c for c in CASES if device in c.devices and (not only or any(fnmatch.fnmatchcase(c.name, p) for p in only))]
 
 
-def _half(method: str, dtype: torch.dtype):
-    def build(x: Inputs):
-        q, v = x.q.to(dtype), x.points.to(dtype)
-        return lambda: qb.rotate(q, v, method=method)
-
-    return build
-
-
-for _m in METHODS:
-    register(
-        Case(
-            f"half/{_m}",
-            f"qb.rotate {_m}, float16 storage",
-            "half",
-            _half(_m, torch.float16),
-            floor.HALF_FORWARD,
-            dtypes=("float32",),
-            note="float16 q and points, computed in float32 in the kernel, float16 result; floor: the half bytes"
-            if _m == "sandwich"
-            else "",
-        )
-    )
-register(
-    Case(
-        f"half/bfloat16-{qb.DEFAULT_METHOD}",
-        f"qb.rotate {qb.DEFAULT_METHOD}, bfloat16 storage",
-        "half",
-        _half(qb.DEFAULT_METHOD, torch.bfloat16),
-        floor.HALF_FORWARD,
-        dtypes=("float32",),
-    )
-)
-
-# ------------------------------------------------------------------------------------------
-# CUDA graphs: what replaying a captured call changes for small batches
-# ------------------------------------------------------------------------------------------
-
-
-def _captured(fn):
-    """``fn`` captured once into a CUDA graph (after a warm-up on a side stream, torch's recipe);
-    the timed call replays it."""
-    side = torch.cuda.Stream()
-    side.wait_stream(torch.cuda.current_stream())
-    with torch.cuda.stream(side):
-        fn()  # builds kernels and records quatbatch's launch commands outside the capture
-    torch.cuda.current_stream().wait_stream(side)
-    graph = torch.cuda.CUDAGraph()
-    with torch.cuda.graph(graph):
-        fn()
-    return graph.replay
-
-
-def _graph_rotate(x: Inputs):
-    q, v = x.q, x.points
-    out = torch.empty_like(v)
-    return _captured(lambda: qb.rotate(q, v, out=out))
-
-
-def _graph_grad(x: Inputs):
-    q, v, g = x.q_leaf, x.points_leaf, x.grad_out
-    return _captured(lambda: torch.autograd.grad(qb.rotate(q, v), (q, v), g))
-
-
-def _graph_peer(peer):
-    def build(x: Inputs):
-        q, v = x.q, x.points
-        return _captured(lambda: peer(q, v))
-
-    return build
-
-
-for _name, _label, _build in (
-    (f"graph/{qb.DEFAULT_METHOD}", f"qb.rotate {qb.DEFAULT_METHOD} into out=, CUDA graph replay", _graph_rotate),
-    (
-        f"graph/grad-{qb.DEFAULT_METHOD}",
-        f"qb.rotate {qb.DEFAULT_METHOD}, forward + backward, CUDA graph replay",
-        _graph_grad,
-    ),
-    # (pytorch3d's quaternion_invert copies a constant from the host on every call, which a CUDA
-    # graph cannot capture: its style is measured launched directly only)
-    ("graph/isaaclab-style", "Isaac-Lab-style quat_apply, CUDA graph replay", _graph_peer(peers.isaaclab_quat_apply)),
-):
-    register(
-        Case(
-            _name,
-            _label,
-            "graph",
-            _build,
-            floor.FORWARD_BACKWARD if "grad" in _name else floor.FORWARD,
-            devices=("cuda",),
-            latency=True,
-            sweep=False,
-        )
-    )
-
-
-def _new_output(x: Inputs):
-    v = x.points
-    return lambda: torch.empty_like(v).fill_(0)
-
-
-register(
-    Case(
-        "reference/new-output",
-        "torch.empty_like(points).fill_(0)",
-        "reference",
-        _new_output,
-        None,
-        note="the cost of a fresh (N, 3) output alone: allocation, page faults on first write, the write",
-    )
-)
+def by_name(name: str) -> Case:
+    return next(c for c in CASES if c.name == name)

@@ -6,38 +6,16 @@ import re
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
-#: the size the issue's speed targets are stated at
-REFERENCE_N = 4_000_000
-
 RESULTS_DIR = Path(__file__).resolve().parent / "results"
-
-#: one report name per device, inside the output folder
-REPORT_PREFIX = {"cpu": "cpu", "cuda": "gpu"}
+REPORT_PREFIX = {"cpu": "cpu", "cuda": "gpu"}  # one report name per device, inside the output folder
 
 
 @dataclass(frozen=True)
 class Config:
-    """Everything that decides what a run measures.
-
-    Attributes:
-        device: ``"cpu"`` or ``"cuda"``.
-        sizes: N of the sweep.
-        latency_sizes: N of the small-batch suite.
-        dtypes: ``"float32"`` and/or ``"float64"``.
-        repeats: samples per case and size (fewer for slow cases, see ``budget_s``).
-        rounds: the samples are taken in this many round-robin passes over the cases of one size,
-            so a burst of load on a shared machine spreads over all cases instead of one.
-        min_sample_s: each sample lasts at least this long (calls are repeated inside it).
-        budget_s: the most time the samples of one case at one size may take.
-        slow_max_n: ``"slow"``-tier cases run at sizes up to this, and at ``reference_n``.
-        reference_n: where the speed targets are evaluated (the largest size if absent).
-        accuracy_n: points in the accuracy table.
-        drift_steps: rotations composed per drift chain.
-        drift_chains: chains per drift configuration (random axes).
-        quick: the ``--quick`` smoke configuration.
-        only: glob patterns restricting the timed cases (None: all).
-        out: the output folder.
-    """
+    """Everything that decides what a run measures. ``repeats`` samples per case and size (fewer
+    where they would exceed ``budget_s``), taken in ``rounds`` round-robin passes over all cases, each
+    lasting at least ``min_sample_s``; ``"slow"``-tier cases run up to ``slow_max_n`` and at
+    ``reference_n``, where the speed targets are stated; ``only``: glob patterns of case names."""
 
     device: str = "cpu"
     # one size a decade (plus the reference 4e6) keeps the default run to a few minutes on two cores
@@ -49,7 +27,7 @@ class Config:
     min_sample_s: float = 0.005
     budget_s: float = 2.5
     slow_max_n: int = 1_000_000
-    reference_n: int = REFERENCE_N
+    reference_n: int = 4_000_000
     accuracy_n: int = 100_000
     drift_steps: int = 1_000_000
     drift_chains: int = 16
@@ -67,48 +45,26 @@ class Config:
         return self == replace(defaults(self.device, False), out=self.out)
 
     def to_dict(self) -> dict:
-        d = asdict(self)
-        d["out"] = str(self.out)
-        d["sizes"], d["latency_sizes"], d["dtypes"] = list(self.sizes), list(self.latency_sizes), list(self.dtypes)
-        d["only"] = list(self.only) if self.only else None
-        return d
+        d = asdict(self) | {"out": str(self.out), "only": list(self.only) if self.only else None}
+        return d | {k: list(d[k]) for k in ("sizes", "latency_sizes", "dtypes")}
 
 
 def defaults(device: str = "cpu", quick: bool = False) -> Config:
     """The default configuration of a device; ``quick`` is the seconds-long smoke run."""
     if device not in REPORT_PREFIX:
         raise ValueError(f"Expected `device` to be 'cpu' or 'cuda', got {device!r}.")
-    if device == "cpu":
-        base = Config()
-    else:
-        # N up to 1e8 on a card; many short samples (events are precise); peers up to 1e7 so a
-        # 1e8 float64 run with every peer's temporaries stays well inside 80 GB
+    base = Config()
+    if device == "cuda":
+        # N up to 1e8, targets at 3.2e7; many short samples (events are precise); slow peers up to
+        # 1e7 so a 1e8 float64 run with every peer's temporaries stays well inside 80 GB
+        sizes = (10_000, 100_000, 1_000_000, 4_000_000, 10_000_000, 32_000_000, 100_000_000)
         base = Config(
-            device="cuda",
-            sizes=(10_000, 100_000, 1_000_000, 4_000_000, 10_000_000, 32_000_000, 100_000_000),
-            reference_n=32_000_000,  # where the GPU issue states its targets
-            repeats=25,
-            rounds=3,
-            min_sample_s=0.002,
-            budget_s=1.5,
-            slow_max_n=10_000_000,
+            "cuda", sizes, reference_n=32_000_000, repeats=25, min_sample_s=0.002, budget_s=1.5, slow_max_n=10_000_000
         )
     if quick:
-        base = replace(
-            base,
-            sizes=(1_000, 10_000),
-            latency_sizes=(64,),
-            repeats=3,
-            rounds=1,
-            min_sample_s=0.0005,
-            budget_s=0.1,
-            slow_max_n=10_000,
-            accuracy_n=1_000,
-            drift_steps=1_000,
-            drift_chains=2,
-            quick=True,
-            out=RESULTS_DIR / "quick",
-        )
+        base = replace(base, sizes=(1_000, 10_000), latency_sizes=(64,), repeats=3, rounds=1, min_sample_s=0.0005,
+                       budget_s=0.1, slow_max_n=10_000, accuracy_n=1_000, drift_steps=1_000, drift_chains=2,
+                       quick=True, out=RESULTS_DIR / "quick")  # fmt: skip
     return base
 
 
@@ -121,24 +77,21 @@ def parse_sizes(text: str) -> tuple[int, ...]:
     Raises:
         ValueError: on an empty list, a non-number, a non-integer or a non-positive size.
     """
-    parts = [p for p in text.replace("_", "").split(",") if p.strip()]
+    parts = [p.strip() for p in text.replace("_", "").split(",") if p.strip()]
     if not parts:
         raise ValueError(f"Expected `--sizes` to list sizes like 1e3,1e4, got {text!r}.")
     sizes = set()
     for p in parts:
-        m = _SIZE.match(p)
-        if not m:
-            raise ValueError(f"Expected `--sizes` entries to be numbers like 1e3 or 4000000, got {p.strip()!r}.")
-        value = float(m.group(1))
-        if value != int(value) or value < 1:
-            raise ValueError(f"Expected `--sizes` entries to be positive integers, got {p.strip()!r}.")
+        if not (m := _SIZE.match(p)):
+            raise ValueError(f"Expected `--sizes` entries to be numbers like 1e3 or 4000000, got {p!r}.")
+        if (value := float(m.group(1))) != int(value) or value < 1:
+            raise ValueError(f"Expected `--sizes` entries to be positive integers, got {p!r}.")
         sizes.add(int(value))
     return tuple(sorted(sizes))
 
 
-def sizes_for(config: Config, tier: str, suite: str = "sweep") -> tuple[int, ...]:
-    """The sizes a case of ``tier`` is measured at in ``suite``."""
-    sizes = config.sizes if suite == "sweep" else config.latency_sizes
-    if tier == "slow" and suite == "sweep":
-        return tuple(n for n in sizes if n <= config.slow_max_n or n == config.reference_n)
-    return sizes
+def sizes_for(config: Config, tier: str) -> tuple[int, ...]:
+    """The sweep sizes a case of ``tier`` is measured at."""
+    if tier == "slow":
+        return tuple(n for n in config.sizes if n <= config.slow_max_n or n == config.reference_n)
+    return config.sizes

@@ -22,8 +22,7 @@ fast-math, so no algebra is changed):
 Multiply-adds: with ``fuse_fp`` (Warp's default) the compiler may fuse a multiply and a
 dependent add into one FMA; the counts here are the separate multiplies and adds before fusion.
 
-Hand counts of the same formulas are in ``HAND_COUNTS`` (derivations beside each) and the tests
-check that the counter reproduces them.
+``tests/test_benchmarks.py`` checks the counter against a few counts made by hand.
 """
 
 from __future__ import annotations
@@ -125,62 +124,21 @@ class Scalar:
         a, b = (o, self) if reverse else (self, o)
         return Scalar(node=_graph().apply(op, a.id, b.id))
 
-    def __add__(self, o):
-        return self._bin("add", o)
-
-    def __radd__(self, o):
-        return self._bin("add", o, True)
-
-    def __sub__(self, o):
-        return self._bin("sub", o)
-
-    def __rsub__(self, o):
-        return self._bin("sub", o, True)
-
-    def __mul__(self, o):
-        return self._bin("mul", o)
-
-    def __rmul__(self, o):
-        return self._bin("mul", o, True)
-
-    def __truediv__(self, o):
-        return self._bin("div", o)
-
-    def __rtruediv__(self, o):
-        return self._bin("div", o, True)
-
     def __neg__(self):
         return Scalar(node=_graph().apply("neg", self.id))
 
-    # Comparisons are counted, and take the branch of a regular input: nonzero norms, nonzero
-    # angles (the generic path through every formula).
-    def _cmp(self, o) -> None:
-        o = Scalar._of(o)
-        _graph().apply("cmp", self.id, o.id)
+    def _cmp(self, o, result: bool) -> bool:
+        """Comparisons are counted, and take the branch of a regular input: nonzero norms, nonzero
+        angles (the generic path through every formula)."""
+        _graph().apply("cmp", self.id, Scalar._of(o).id)
+        return result
 
-    def __gt__(self, o):
-        self._cmp(o)
-        return True
 
-    def __ge__(self, o):
-        self._cmp(o)
-        return True
-
-    def __lt__(self, o):
-        self._cmp(o)
-        return False
-
-    def __le__(self, o):
-        self._cmp(o)
-        return False
-
-    def __eq__(self, o):
-        self._cmp(o)
-        return False
-
-    def __ne__(self, o):
-        self._cmp(o)
-        return True
+for _py, _op in (("add", "add"), ("sub", "sub"), ("mul", "mul"), ("truediv", "div")):
+    setattr(Scalar, f"__{_py}__", lambda s, o, op=_op: s._bin(op, o))
+    setattr(Scalar, f"__r{_py}__", lambda s, o, op=_op: s._bin(op, o, True))
+for _py, _result in (("gt", True), ("ge", True), ("lt", False), ("le", False), ("eq", False), ("ne", True)):
+    setattr(Scalar, f"__{_py}__", lambda s, o, r=_result: s._cmp(o, r))
 
 
 def _unary(op: str, x: Scalar) -> Scalar:
@@ -201,22 +159,17 @@ class Vec:
     def __getitem__(self, i):
         return self.c[i]
 
-    def _zip(self, o, f):
-        return Vec(f(a, b) for a, b in zip(self.c, o.c))
-
     def __add__(self, o):
-        return self._zip(o, lambda a, b: a + b)
+        return Vec(a + b for a, b in zip(self.c, o.c))
 
     def __sub__(self, o):
-        return self._zip(o, lambda a, b: a - b)
+        return Vec(a - b for a, b in zip(self.c, o.c))
 
     def __neg__(self):
         return Vec(-a for a in self.c)
 
     def __mul__(self, s):
-        if isinstance(s, (Vec, Mat)):
-            return NotImplemented
-        return Vec(a * s for a in self.c)
+        return NotImplemented if isinstance(s, (Vec, Mat)) else Vec(a * s for a in self.c)
 
     def __rmul__(self, s):
         return Vec(s * a for a in self.c)
@@ -443,111 +396,48 @@ def _matrix_product(a, b):
     return a @ b
 
 
-@dataclass(frozen=True)
-class Formula:
-    """One row of the arithmetic table.
-
-    Attributes:
-        name: the case name it belongs to (``cases.py``), or a short key.
-        label: what the row computes.
-        fn: the ``@wp.func`` (or stand-in expression) counted.
-        kinds: its argument kinds.
-        point_arg: index of the point argument (for the shared-quaternion column), or None.
-    """
-
-    name: str
-    label: str
-    fn: object
-    kinds: tuple[str, ...]
-    point_arg: int | None = None
-
-
-#: per rotated vector: the forms the report measures, named as their cases
+#: (name: the case it belongs to or a short key, label, the @wp.func counted, argument kinds,
+#: index of the point argument for the shared-quaternion column or None)
 ROTATION_FORMULAS = (
-    Formula("rotate/sandwich", "sandwich q (0, v) q^-1", rotation.rotate_sandwich, ("quat", "vec3"), 1),
-    Formula("rotate/sandwich+unit", "sandwich, q^-1 = q*", rotation.rotate_sandwich_unit, ("quat", "vec3"), 1),
-    Formula("rotate/rodrigues", "vector form / |q|^2", rotation.rotate_rodrigues, ("quat", "vec3"), 1),
-    Formula("rotate/rodrigues+unit", "vector form, |q| = 1", rotation.rotate_rodrigues_unit, ("quat", "vec3"), 1),
-    Formula("rotate/matrix", "R(q/|q|) v", rotation.rotate_matrix, ("quat", "vec3"), 1),
-    Formula("rotate/matrix+unit", "R(q) v, 1 - 2y^2 - 2z^2 form", rotation.rotate_matrix_unit, ("quat", "vec3"), 1),
-    Formula("apply_matrix", "R v, R given", rotation.matrix_vector, ("mat33", "vec3"), 1),
-    Formula(
-        "rotate_axis_angle", "cos t v + sin t (n x v) + ...", rotation.rotate_axis_angle, ("vec3", "scalar", "vec3")
+    ("rotate/sandwich", "sandwich q (0, v) q^-1", rotation.rotate_sandwich, ("quat", "vec3"), 1),
+    ("rotate/sandwich+unit", "sandwich, q^-1 = q*", rotation.rotate_sandwich_unit, ("quat", "vec3"), 1),
+    ("rotate/rodrigues", "vector form / |q|^2", rotation.rotate_rodrigues, ("quat", "vec3"), 1),
+    ("rotate/rodrigues+unit", "vector form, |q| = 1", rotation.rotate_rodrigues_unit, ("quat", "vec3"), 1),
+    ("rotate/matrix", "R(q/|q|) v", rotation.rotate_matrix, ("quat", "vec3"), 1),
+    ("rotate/matrix+unit", "R(q) v, 1 - 2y^2 - 2z^2 form", rotation.rotate_matrix_unit, ("quat", "vec3"), 1),
+    ("apply_matrix", "R v, R given", rotation.matrix_vector, ("mat33", "vec3"), 1),
+    (
+        "rotate_axis_angle",
+        "cos t v + sin t (n x v) + ...",
+        rotation.rotate_axis_angle,
+        ("vec3", "scalar", "vec3"),
+        None,
     ),
 )
-
 #: building the operator once (the matrix form's setup)
 SETUP_FORMULAS = (
-    Formula("to_matrix", "q -> R(q/|q|)", rotation.quat_to_matrix, ("quat",)),
-    Formula("to_matrix+unit", "q -> R(q), |q| = 1", rotation.quat_to_matrix_unit, ("quat",)),
+    ("to_matrix", "q -> R(q/|q|)", rotation.quat_to_matrix, ("quat",), None),
+    ("to_matrix+unit", "q -> R(q), |q| = 1", rotation.quat_to_matrix_unit, ("quat",), None),
 )
-
-#: composing two rotations, and restoring a drifted one
+#: composing two rotations (the library composes matrices with Warp's ``@``), restoring a drifted one
 COMPOSITION_FORMULAS = (
-    Formula("compose/quaternion", "quaternion product p q", quaternion.hamilton_product, ("quat", "quat")),
-    Formula("compose/matrix", "3x3 matrix product R1 R2", _matrix_product, ("mat33", "mat33")),
-    Formula("renormalize/quaternion", "q / |q|", quaternion.normalize, ("quat",)),
-    Formula("renormalize/matrix", "Gram-Schmidt on the rows", warp_kernels.orthonormalize, ("mat33",)),
+    ("compose/quaternion", "quaternion product p q", quaternion.hamilton_product, ("quat", "quat"), None),
+    ("compose/matrix", "3x3 matrix product R1 R2", lambda a, b: a @ b, ("mat33", "mat33"), None),
+    ("renormalize/quaternion", "q / |q|", quaternion.normalize, ("quat",), None),
+    ("renormalize/matrix", "Gram-Schmidt on the rows", warp_kernels.orthonormalize, ("mat33",), None),
 )
 
 
 def table(formulas=ROTATION_FORMULAS + SETUP_FORMULAS + COMPOSITION_FORMULAS) -> list[dict]:
     """The counts of every formula, as JSON-ready rows."""
-    rows = []
-    for f in formulas:
-        row = {
-            "name": f.name,
-            "label": f.label,
-            "function": getattr(getattr(f.fn, "func", f.fn), "__qualname__", str(f.fn)),
-            "compiled": count(f.fn, f.kinds).to_dict(),
-            "zeros_folded": count(f.fn, f.kinds, fold_zeros=True).to_dict(),
-            "per_point_shared": None,
+    return [
+        {
+            "name": name,
+            "label": label,
+            "function": getattr(getattr(fn, "func", fn), "__qualname__", str(fn)),
+            "compiled": count(fn, kinds).to_dict(),
+            "zeros_folded": count(fn, kinds, fold_zeros=True).to_dict(),
+            "per_point_shared": None if point is None else count(fn, kinds, depends_on=point).to_dict(),
         }
-        if f.point_arg is not None:
-            row["per_point_shared"] = count(f.fn, f.kinds, depends_on=f.point_arg).to_dict()
-        rows.append(row)
-    return rows
-
-
-#: Hand counts of the same formulas (compiled: shared subexpressions, dead code dropped, zeros
-#: kept), as (mul, add, div). dot3 = 3 mul + 2 add; cross = 6 mul + 3 add; Hamilton product =
-#: scalar p0 q0 - pv.qv (4 mul, 3 add) + vector p0 qv + q0 pv + pv x qv (12 mul, 9 add).
-HAND_COUNTS = {
-    # 16 unique products, 12 adds: the textbook count
-    "compose/quaternion": (16, 12, 0),
-    # 27 products, 18 adds: three dot products per row
-    "compose/matrix": (27, 18, 0),
-    # a = q (0, v): a full product, 16 mul 12 add (q0*0 and 0*qv run: IEEE); b = a q*: its scalar
-    # part is dead, the vector part 12 mul 9 add; q* costs 3 negations
-    "rotate/sandwich+unit": (28, 21, 0),
-    # as above with q^-1 = q* (1/||q||^2): + ||q||^2 (4 mul 3 add) + 1 division + 4 mul
-    "rotate/sandwich": (36, 24, 1),
-    # (w^2 - u.u) v: 4 mul 3 add + 3 mul; 2w (u x v): 1 + 6 + 3 mul, 3 add; 2(u.v) u: 3 + 1 + 3 mul,
-    # 2 add; two vector sums: 6 add -> 24 mul, 14 add
-    "rotate/rodrigues+unit": (24, 14, 0),
-    # + ||q||^2: its four squares are shared with w^2 and u.u (0 mul) but summed in another order
-    # (3 add), then 1 division (its reciprocal) and 3 mul
-    "rotate/rodrigues": (27, 17, 1),
-    # the unit matrix: 9 unique products (xx yy zz xy xz yz wx wy wz), 9 doublings, 12 adds; R v: 9 mul 6 add
-    "rotate/matrix+unit": (27, 18, 0),
-    # the normalising matrix: |q|^2 (4 mul 3 add), s = 1/|q|^2 (1 div), 6 more unique products,
-    # 6 doublings, 9 scalings by s, 13 adds (w^2 + x^2 and w^2 - x^2 each shared once); R v: 9 mul 6 add
-    "rotate/matrix": (34, 22, 1),
-    "apply_matrix": (9, 6, 0),
-    # n = axis (1/||axis||) with the length scaled by its largest component m (1/m: 1 div; 3 mul;
-    # the dot: 3 mul 2 add; m * sqrt: 1 mul; then 1 div and 3 mul); c v (3); s (n x v) (6 + 3 mul,
-    # 3 add); (1 - c)(n.v) n (3 + 1 + 3 mul, 1 + 2 add); two vector sums (6 add); the NaN-or-1
-    # factor of a zero axis (3 mul); sin and cos of t as elementary.sin_cos's polynomials (22 mul,
-    # 18 add: the reduction by pi/2 in three parts 4 mul 4 add, r^2 1 mul, two degree-5 Horner
-    # sums 10 mul 10 add, their closing terms 5 mul 4 add, the quadrant 2 mul 1 add)
-    "rotate_axis_angle": (54, 32, 2),
-    # shared quaternion, the operations that depend on the point: rodrigues keeps 19 mul 11 add and
-    # the 3 scalings by 1/||q||^2;
-    # the matrix form keeps R v only
-    "rotate/rodrigues@shared": (22, 11, 0),
-    "rotate/matrix@shared": (9, 6, 0),
-    # zeros folded: the sandwich's first product loses q0*0 and 0*qv (4 mul, 4 add; its 0 - q.v
-    # becomes a negation)
-    "rotate/sandwich+unit@folded": (24, 17, 0),
-    "rotate/sandwich@folded": (32, 20, 1),
-}
+        for name, label, fn, kinds, point in formulas
+    ]

@@ -1,10 +1,14 @@
-"""What a run ran on: CPU (or card), caches, memory, versions, threads, and the commit measured."""
+"""What a run ran on: CPU (or card), caches, memory, versions, threads, load, the commit measured;
+and whether the CPU code is SIMD (``codegen_counts``: packed and scalar floating-point instructions
+in the object files Warp caches, counted with binutils' ``objdump``; absent, no counts)."""
 
 from __future__ import annotations
 
 import datetime
 import os
 import platform
+import re
+import shutil
 import subprocess
 import sys
 import time
@@ -205,3 +209,45 @@ def cache_level_of(working_set_bytes: int, caches: list[dict]) -> str:
         if c["level"] >= 2 and working_set_bytes <= c["total_bytes"]:
             return f"L{c['level']}"
     return "DRAM"
+
+
+_ARITH = r"v?(?:mul|add|sub|div|fmadd\d*|fmsub\d*|fnmadd\d*|fnmsub\d*|sqrt|min|max)"
+#: an x86 instruction on packed singles/doubles (4 to 16 lanes: vmulps, vfmadd231pd) or on one (vmulss)
+PACKED, SCALAR = re.compile(rf"\s{_ARITH}p[sd]\s"), re.compile(rf"\s{_ARITH}s[sd]\s")
+
+
+def object_file(kernel) -> Path | None:
+    """The cached CPU object file of ``kernel``'s module (loaded beforehand), if any."""
+    try:  # the cache folder is named for the module hash of the block size it was built with
+        folders = [kernel.module.get_module_identifier(block_dim=b) for _, b in kernel.module.execs]
+        objects = [o for f in folders for o in sorted((Path(wp.config.kernel_cache_dir) / f).glob("*.o"))]
+    except Exception:  # Warp internals differ: report no counts rather than fail the run
+        return None
+    return objects[0] if objects else None
+
+
+def count_instructions(path: Path | None) -> dict | None:
+    """{"packed": n, "scalar": n} floating-point instructions in an object file, or None."""
+    tool = shutil.which("objdump")
+    if path is None or tool is None:
+        return None
+    text = subprocess.run([tool, "-d", "--no-show-raw-insn", str(path)], capture_output=True, text=True).stdout
+    return {"packed": len(PACKED.findall(text)), "scalar": len(SCALAR.findall(text))}
+
+
+def codegen_counts(names: list[str]) -> list[dict]:
+    """Instruction counts of the kernels behind the ``codegen/*`` cases (loaded by now, having run;
+    both dtypes' overloads share one module)."""
+    from quatbatch._rotation import library_kernel
+
+    from . import warp_kernels as wk
+
+    kernels = {"library": library_kernel(wp.float32), "start-offset": wk.rodrigues_start_offset}
+    kernels |= {"blocked-8": wk.rodrigues_blocked, "vec-typed": wk.rodrigues_vec_typed}
+    rows = []
+    for name in names:
+        k = kernels.get(name.removeprefix("codegen/")) if name.startswith("codegen/") else None
+        if k is not None:
+            counts = count_instructions(object_file(k)) or {"packed": None, "scalar": None}
+            rows.append({"case": name, "kernel": k.key} | counts)
+    return rows

@@ -1,17 +1,13 @@
-"""The Warp kernels the benchmark needs itself (Warp kernels must live in a real file).
+"""The Warp kernels the benchmark needs itself (Warp kernels must live in a real file), generic over
+float32 / float64 with explicit overloads:
 
-* ``warp_quat_rotate``: the plain Warp kernel a user would write first, Warp's built-in
-  ``wp.quat_rotate`` once per point on ``wp.quat`` / ``wp.vec3`` arrays. Warp's quaternions are
-  ``(x, y, z, w)`` and ``quat_rotate`` assumes a unit quaternion; the benchmark converts the
-  inputs once, outside the timed region.
-* ``quaternion_chain`` / ``matrix_chain``: the drift experiment. One chain per thread composes
-  the same small rotation ``steps`` times, by the library's ``hamilton_product`` or by Warp's
-  3x3 matrix product, optionally renormalising after every step (``quaternion.normalize`` of the
-  library; Gram-Schmidt on the rows for matrices, written here: the library has no matrix
-  orthonormalisation), and records the running product at each checkpoint.
-
-All kernels are generic over float32 / float64 with explicit overloads, so the module compiles
-once.
+* ``warp_quat_rotate``: the kernel a Warp user writes first, built-in ``wp.quat_rotate`` (xyzw, unit
+  quaternions assumed) once per point;
+* ``quaternion_chain`` / ``matrix_chain``: the drift experiment, one chain per thread composing one
+  small rotation ``steps`` times by the library's ``hamilton_product`` or Warp's 3x3 product,
+  optionally renormalising after every step, recording the product at each checkpoint;
+* ``rodrigues_*``: the library's ``rotate_rodrigues`` compiled three other ways, for the report's
+  code-generation table (the library's own kernel is ``quatbatch._rotation.library_kernel``).
 """
 
 from typing import Any
@@ -102,15 +98,10 @@ for _scalar in (wp.float32, wp.float64):
 VEC3, VEC4, QUAT, MAT33 = _VEC3, _VEC4, _QUAT, _MAT33
 
 
-# ------------------------------------------------------------------------------------------
-# Code-generation variants of one rotation (the library's rotate_rodrigues), for the CPU report:
-# the library's own kernel is quatbatch._rotation.library_kernel (the engine's kernel of rotate).
-# ------------------------------------------------------------------------------------------
-
 from quatbatch.kernels.rotation import rotate_rodrigues  # noqa: E402
 from quatbatch.kernels.types import load_quat, load_vec3, store_vec3  # noqa: E402
 
-#: points per thread of the blocked variant (the lead in the issue: 8 worked there)
+#: points per thread of the blocked variant
 BLOCK = 8
 
 
