@@ -1,44 +1,26 @@
 """Arithmetic per rotated vector and per composition, counted from the library's own formulas.
 
-Nothing here re-types a formula. Each count comes from running the Python body of a ``@wp.func``
-in ``quatbatch.kernels`` (``rotation.rotate_rodrigues``, ``quaternion.hamilton_product``, ...) on
-counting symbols: the function's ``wp`` is swapped for a small stand-in whose ``vector``,
-``matrix``, ``dot``, ``cross``, ``@`` ... build an expression graph, and the ``@wp.func``\\ s it
-calls are swapped the same way. The stand-in follows Warp's native definitions (``dot`` is
-``a0 b0 + a1 b1 + a2 b2``; ``cross`` 6 multiplies and 3 subtractions; ``vec / s`` one division
-per component; matrix products the naive sum of products).
-
-The graph is counted the way the compiled code executes it (Warp compiles CPU kernels without
-fast-math, so no algebra is changed):
-
-* common subexpressions are shared (an identical product is computed once; a*b is b*a), and
-  results that are never used are dropped, as any optimising compiler does;
-* ``compiled`` keeps multiplications by the constant 0 of the sandwich's pure quaternion
-  ``(0, v)``: IEEE arithmetic forbids folding ``0 * x`` (x may be inf or NaN), so they run;
-* ``zeros_folded`` folds them (what a hand-specialised sandwich would do);
-* ``per_point_shared`` counts only the operations that depend on the point: the work left per
-  point when one quaternion is shared by all points and its own part is computed once.
-
-Multiply-adds: with ``fuse_fp`` (Warp's default) the compiler may fuse a multiply and a
-dependent add into one FMA; the counts here are the separate multiplies and adds before fusion.
-
-``tests/test_benchmarks.py`` checks the counter against a few counts made by hand.
+Nothing here re-types a formula: the Python body of each ``@wp.func`` in ``quatbatch.kernels``
+runs on counting symbols, its ``wp`` (and every ``@wp.func`` it calls) swapped for a stand-in whose
+``vector``, ``dot``, ``cross``, ``@`` ... build an expression graph after Warp's native definitions
+(``dot`` is ``a0 b0 + a1 b1 + a2 b2``, ``cross`` 6 multiplies and 3 subtractions, ``vec / s`` one
+division per component, matrix products the naive sum of products). The graph is counted as the
+compiled code runs it (Warp builds CPU kernels without fast-math, so no algebra changes): common
+subexpressions once (a*b is b*a), unused results dropped, both sides of a select kept (branch-free
+code computes both) and comparisons live. ``compiled`` keeps the multiplications by the 0 of the
+sandwich's ``(0, v)`` (IEEE forbids folding ``0 * x``); ``zeros_folded`` folds them;
+``per_point_shared`` counts only what depends on the point (one quaternion shared by all points).
+Multiplies and adds are counted before any FMA fusion. The tests check a few counts made by hand.
 """
 
 from __future__ import annotations
 
-import itertools
 import types
-from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from typing import NamedTuple
 
 from quatbatch.kernels import quaternion, rotation
 
 from . import warp_kernels
-
-# ------------------------------------------------------------------------------------------
-# The expression graph
-# ------------------------------------------------------------------------------------------
 
 _COMMUTATIVE = {"mul", "add"}
 #: graph ops tallied under another name: subtraction is an add; sine and cosine are trig
@@ -46,58 +28,39 @@ _TALLY = {"sub": "add", "sin": "trig", "cos": "trig", "abs": "neg", "floor": "ne
 
 
 class _Graph:
-    """Hash-consed nodes: identical (op, operands) give the same node (common subexpressions)."""
+    """Hash-consed nodes (op, operands, constant): identical ones are one node."""
 
     def __init__(self, fold_zeros: bool):
-        self.fold_zeros = fold_zeros
-        self.nodes: list[tuple[str, tuple[int, ...], object]] = []  # (op, args, const value)
-        self.deps: list[int] = []  # bit mask of the argument leaves each node depends on
-        self.index: dict[tuple, int] = {}
+        self.fold_zeros, self.nodes, self.deps, self.index = fold_zeros, [], [], {}
 
-    def _node(self, op, args=(), value=None, dep=0) -> int:
+    def node(self, op, args=(), value=None, dep=0) -> int:
         key = (op, args, value)
-        found = self.index.get(key)
-        if found is not None:
+        if (found := self.index.get(key)) is not None:
             return found
-        self.nodes.append((op, args, value))
         for a in args:
-            dep |= self.deps[a]
+            dep |= self.deps[a]  # bit mask of the arguments each node depends on
+        self.nodes.append(key)
         self.deps.append(dep)
         self.index[key] = len(self.nodes) - 1
         return len(self.nodes) - 1
 
-    def const(self, value: float) -> int:
-        return self._node("const", (), float(value))
-
-    def leaf(self, arg_index: int, component: int) -> int:
-        return self._node("leaf", (), (arg_index, component), dep=1 << arg_index)
-
-    def is_zero(self, i: int) -> bool:
-        op, _, value = self.nodes[i]
-        return op == "const" and value == 0.0
+    def zero(self, i: int) -> bool:
+        return self.nodes[i][0] == "const" and self.nodes[i][2] == 0.0
 
     def apply(self, op: str, *args: int) -> int:
         if self.fold_zeros:
-            if op == "mul" and any(self.is_zero(a) for a in args):
-                return self.const(0.0)
-            if op == "add" and self.is_zero(args[0]):
+            if op == "mul" and any(self.zero(a) for a in args):
+                return self.node("const", (), 0.0)
+            if op == "add" and self.zero(args[0]):
                 return args[1]
-            if op in ("add", "sub") and self.is_zero(args[1]):
+            if (op in ("add", "sub") and self.zero(args[1])) or (op == "div" and self.zero(args[0])):
                 return args[0]
-            if op == "sub" and self.is_zero(args[0]):
+            if op == "sub" and self.zero(args[0]):
                 return self.apply("neg", args[1])
-            if op == "div" and self.is_zero(args[0]):
-                return args[0]
-        if op in _COMMUTATIVE:
-            args = tuple(sorted(args))
-        return self._node(op, tuple(args))
+        return self.node(op, tuple(sorted(args)) if op in _COMMUTATIVE else tuple(args))
 
 
-_GRAPH: list[_Graph] = []  # the graph being built (a stack: counts never nest, but be safe)
-
-
-def _graph() -> _Graph:
-    return _GRAPH[-1]
+_GRAPH: list[_Graph] = []  # the graph being built
 
 
 class Scalar:
@@ -107,30 +70,24 @@ class Scalar:
     __hash__ = object.__hash__
 
     def __init__(self, value: float = 0.0, *, node: int | None = None):
-        self.id = _graph().const(value) if node is None else node
+        self.id = _GRAPH[-1].node("const", (), float(value)) if node is None else node
 
     @staticmethod
-    def _of(x) -> Scalar | None:
-        if isinstance(x, Scalar):
-            return x
-        if isinstance(x, (int, float)):
-            return Scalar(float(x))
-        return None
+    def of(x) -> Scalar | None:
+        return x if isinstance(x, Scalar) else Scalar(float(x)) if isinstance(x, (int, float)) else None
 
     def _bin(self, op, other, reverse=False):
-        o = Scalar._of(other)
-        if o is None:
+        if (o := Scalar.of(other)) is None:
             return NotImplemented
         a, b = (o, self) if reverse else (self, o)
-        return Scalar(node=_graph().apply(op, a.id, b.id))
+        return Scalar(node=_GRAPH[-1].apply(op, a.id, b.id))
 
     def __neg__(self):
-        return Scalar(node=_graph().apply("neg", self.id))
+        return _unary("neg", self)
 
     def _cmp(self, o, result: bool) -> bool:
-        """Comparisons are counted, and take the branch of a regular input: nonzero norms, nonzero
-        angles (the generic path through every formula)."""
-        _graph().apply("cmp", self.id, Scalar._of(o).id)
+        """Counted; takes the branch of a regular input (nonzero norms and angles: the generic path)."""
+        _GRAPH[-1].apply("cmp", self.id, Scalar.of(o).id)
         return result
 
 
@@ -142,7 +99,7 @@ for _py, _result in (("gt", True), ("ge", True), ("lt", False), ("le", False), (
 
 
 def _unary(op: str, x: Scalar) -> Scalar:
-    return Scalar(node=_graph().apply(op, x.id))
+    return Scalar(node=_GRAPH[-1].apply(op, x.id))
 
 
 class Vec:
@@ -175,11 +132,11 @@ class Vec:
         return Vec(s * a for a in self.c)
 
     def __truediv__(self, s):
-        return Vec(a / s for a in self.c)  # Warp's vec / scalar: one division per component
+        return Vec(a / s for a in self.c)
 
 
 class Mat:
-    """A 3x3 matrix of scalar expressions, row-major (Warp's ``wp.matrix(..., shape=(3, 3))``)."""
+    """A matrix of scalar expressions, row-major (Warp's ``wp.matrix``)."""
 
     __slots__ = ("r",)
 
@@ -187,14 +144,12 @@ class Mat:
         self.r = tuple(tuple(row) for row in rows)
 
     def __getitem__(self, rc):
-        i, j = rc
-        return self.r[i][j]
+        return self.r[rc[0]][rc[1]]
 
     def __matmul__(self, o):
         if isinstance(o, Vec):  # Warp's mat-vec: each row's dot with v
             return Vec(_dot(row, o.c) for row in self.r)
-        cols = list(zip(*o.r))
-        return Mat([[_dot(row, col) for col in cols] for row in self.r])
+        return Mat([[_dot(row, col) for col in zip(*o.r)] for row in self.r])
 
 
 def _dot(a, b):
@@ -204,57 +159,35 @@ def _dot(a, b):
     return total
 
 
-class _WarpStandIn(types.SimpleNamespace):
-    """The part of ``warp`` the formulas use, on counting symbols."""
-
-
-def _vector(*comps, length=None, dtype=None):
-    return Vec(comps)
-
-
-def _matrix(*comps, shape=(3, 3), dtype=None):
-    rows, cols = shape
-    return Mat([comps[i * cols : (i + 1) * cols] for i in range(rows)])
-
-
-def _cross(a, b):
-    return Vec([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
-
-
 def _normalize(v):  # Warp's builtin: v / length(v), with a guard against a zero length
     length = _unary("sqrt", _dot(v.c, v.c))
     _ = length > Scalar(0.0)
     return v / length
 
 
-def _abs(x):
-    return Vec(_unary("abs", c) for c in x.c) if isinstance(x, Vec) else _unary("abs", x)
-
-
 def _max(x):  # Warp's max over a vector's components: one comparison per step
     m = x.c[0]
     for c in x.c[1:]:
-        m = Scalar(node=_graph().apply("max", m.id, c.id))
+        m = Scalar(node=_GRAPH[-1].apply("max", m.id, c.id))
     return m
 
 
 def _where(cond, a, b):
-    """A select: both sides are computed (branch-free code evaluates both), so both stay live;
-    the select itself is no arithmetic, and the comparison is counted where it is made."""
+    """A select: both sides stay live; the select is no arithmetic (the comparison is counted where made)."""
     if isinstance(a, Vec):
         return Vec(_where(cond, x, y) for x, y in zip(a.c, b.c))
-    a, b = Scalar._of(a), Scalar._of(b)
-    return Scalar(node=_graph()._node("select", (a.id, b.id)))
+    return Scalar(node=_GRAPH[-1].node("select", (Scalar.of(a).id, Scalar.of(b).id)))
 
 
-_WP = _WarpStandIn(
-    abs=_abs,
+#: the part of ``warp`` the formulas use, on counting symbols
+_WP = types.SimpleNamespace(
+    abs=lambda x: Vec(_unary("abs", c) for c in x.c) if isinstance(x, Vec) else _unary("abs", x),
     max=_max,
     where=_where,
-    vector=_vector,
-    matrix=_matrix,
+    vector=lambda *c, length=None, dtype=None: Vec(c),
+    matrix=lambda *c, shape=(3, 3), dtype=None: Mat([c[i * shape[1] : (i + 1) * shape[1]] for i in range(shape[0])]),
     dot=lambda a, b: _dot(a.c, b.c),
-    cross=_cross,
+    cross=lambda a, b: Vec([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]),
     sqrt=lambda x: _unary("sqrt", x),
     cos=lambda x: _unary("cos", x),
     sin=lambda x: _unary("sin", x),
@@ -265,50 +198,24 @@ _WP = _WarpStandIn(
     outer=lambda a, b: Mat([[x * y for y in b.c] for x in a.c]),
     static=lambda x: x,
 )
-
-# ------------------------------------------------------------------------------------------
-# Rebinding @wp.func bodies onto the stand-in
-# ------------------------------------------------------------------------------------------
-
 _WARP_FUNCTION = type(quaternion.hamilton_product)  # warp's Function class, without its private path
 _rebound_globals: dict[int, dict] = {}
 
 
-def _patched_globals(src: dict) -> dict:
-    """A copy of a kernels module's globals with ``wp`` and every user ``@wp.func`` rebound."""
-    key = id(src)
-    dst = _rebound_globals.get(key)
-    if dst is not None:
-        return dst
-    dst = dict(src)
-    _rebound_globals[key] = dst  # registered first: functions of one module call each other
-    dst["wp"] = _WP
-    for name, value in src.items():
-        if isinstance(value, _WARP_FUNCTION) and getattr(value, "func", None) is not None:
-            dst[name] = _rebind(value)
-    return dst
-
-
-def _rebind(fn) -> Callable:
-    """The Python body of ``@wp.func`` ``fn``, evaluated on counting symbols."""
+def _rebind(fn):
+    """The Python body of ``@wp.func`` ``fn``, on a copy of its module's globals with ``wp`` and every
+    ``@wp.func`` rebound (registered before filling: functions of one module call each other)."""
     py = fn.func if isinstance(fn, _WARP_FUNCTION) else fn
-    return types.FunctionType(
-        py.__code__, _patched_globals(py.__globals__), py.__name__, py.__defaults__, py.__closure__
-    )
+    if (glob := _rebound_globals.get(id(py.__globals__))) is None:
+        glob = _rebound_globals[id(py.__globals__)] = dict(py.__globals__, wp=_WP)
+        for name, value in py.__globals__.items():
+            if isinstance(value, _WARP_FUNCTION) and getattr(value, "func", None) is not None:
+                glob[name] = _rebind(value)
+    return types.FunctionType(py.__code__, glob, py.__name__, py.__defaults__, py.__closure__)
 
 
-# ------------------------------------------------------------------------------------------
-# Counting
-# ------------------------------------------------------------------------------------------
-
-#: argument kinds: how many scalars, and how they are shaped
-_KIND_SIZE = {"scalar": 1, "vec3": 3, "quat": 4, "mat33": 9}
-
-
-@dataclass(frozen=True)
-class OpCount:
-    """Operations of one evaluation: multiplies, adds (and subtractions), divisions, negations,
-    square roots, sines/cosines, comparisons."""
+class OpCount(NamedTuple):
+    """Multiplies, adds (and subtractions), divisions, negations, square roots, sines/cosines, comparisons."""
 
     mul: int = 0
     add: int = 0
@@ -320,84 +227,56 @@ class OpCount:
 
     @property
     def flops(self) -> int:
-        """Multiplies + adds + divisions (negations are sign flips the compiler folds into
-        subtractions; square roots and trig functions are listed apart)."""
+        """mul + add + div (negations fold into subtractions; roots and trig are listed apart)."""
         return self.mul + self.add + self.div
 
     def to_dict(self) -> dict:
-        return {**asdict(self), "flops": self.flops}
+        return self._asdict() | {"flops": self.flops}
 
 
-def _make_arg(g: _Graph, index: int, kind: str):
-    leaves = [Scalar(node=g.leaf(index, c)) for c in range(_KIND_SIZE[kind])]
-    if kind == "scalar":
-        return leaves[0]
-    if kind == "mat33":
-        return Mat([leaves[0:3], leaves[3:6], leaves[6:9]])
-    return Vec(leaves)
+_KIND_SIZE = {"scalar": 1, "vec3": 3, "quat": 4, "mat33": 9}
 
 
 def _outputs(result) -> list[Scalar]:
-    if isinstance(result, Scalar):
-        return [result]
-    if isinstance(result, Vec):
-        return list(result.c)
-    if isinstance(result, Mat):
-        return list(itertools.chain.from_iterable(result.r))
     if isinstance(result, tuple):
         return [s for r in result for s in _outputs(r)]
-    raise TypeError(f"cannot count a result of type {type(result).__name__}")
+    return [result] if isinstance(result, Scalar) else list(result.c if isinstance(result, Vec) else sum(result.r, ()))
 
 
 def count(fn, kinds: tuple[str, ...], *, fold_zeros: bool = False, depends_on: int | None = None) -> OpCount:
-    """Operations ``fn`` executes on arguments of the given kinds.
-
-    Args:
-        fn: a ``@wp.func`` from ``quatbatch.kernels`` (or ``benchmarks.warp_kernels``), or a plain
-            Python function written against the counting symbols.
-        kinds: one of ``"scalar"``, ``"vec3"``, ``"quat"``, ``"mat33"`` per argument.
-        fold_zeros: fold operations on the constant 0 (not what IEEE-compiled code does).
-        depends_on: count only the operations that depend on this argument (by index); None
-            counts all.
-
-    Returns:
-        The counts of the operations reachable from the result (dead code is not counted;
-        comparisons are counted where they are evaluated).
-    """
+    """Operations ``fn`` (a ``@wp.func``, or a function of counting symbols) executes on arguments of
+    ``kinds`` (``"scalar"``, ``"vec3"``, ``"quat"``, ``"mat33"``): those reachable from its result
+    and its comparisons; with ``depends_on``, only those depending on that argument."""
     g = _Graph(fold_zeros)
     _GRAPH.append(g)
     try:
-        args = [_make_arg(g, i, k) for i, k in enumerate(kinds)]
+        args = []
+        for i, k in enumerate(kinds):
+            leaves = [Scalar(node=g.node("leaf", (), (i, c), dep=1 << i)) for c in range(_KIND_SIZE[k])]
+            args.append(
+                leaves[0]
+                if k == "scalar"
+                else Mat([leaves[j : j + 3] for j in (0, 3, 6)])
+                if k == "mat33"
+                else Vec(leaves)
+            )
         outs = _outputs((_rebind(fn) if isinstance(fn, _WARP_FUNCTION) else fn)(*args))
     finally:
         _GRAPH.pop()
-    live = set()
-    # comparisons steer selects and control flow: live, and so is what they compare
-    stack = [s.id for s in outs] + [i for i, (op, _, _) in enumerate(g.nodes) if op == "cmp"]
+    live, stack = set(), [s.id for s in outs] + [i for i, (op, _, _) in enumerate(g.nodes) if op == "cmp"]
     while stack:
-        i = stack.pop()
-        if i in live:
-            continue
-        live.add(i)
-        stack.extend(g.nodes[i][1])
-    totals = dict.fromkeys(("mul", "add", "div", "neg", "sqrt", "trig", "cmp"), 0)
+        if (i := stack.pop()) not in live:
+            live.add(i)
+            stack.extend(g.nodes[i][1])
+    totals = dict.fromkeys(OpCount._fields, 0)
     for i in live:
         op = g.nodes[i][0]
-        if op in ("const", "leaf", "select"):
-            continue
-        if depends_on is not None and not (g.deps[i] >> depends_on) & 1:
-            continue
-        totals[_TALLY.get(op, op)] += 1
+        if op not in ("const", "leaf", "select") and (depends_on is None or (g.deps[i] >> depends_on) & 1):
+            totals[_TALLY.get(op, op)] += 1
     return OpCount(**totals)
 
 
-def _matrix_product(a, b):
-    """R1 R2 with Warp's ``@`` (the library composes matrices with the builtin, not a @wp.func)."""
-    return a @ b
-
-
-#: (name: the case it belongs to or a short key, label, the @wp.func counted, argument kinds,
-#: index of the point argument for the shared-quaternion column or None)
+#: (name: its case or a short key, label, the @wp.func counted, argument kinds, the point argument or None)
 ROTATION_FORMULAS = (
     ("rotate/sandwich", "sandwich q (0, v) q^-1", rotation.rotate_sandwich, ("quat", "vec3"), 1),
     ("rotate/sandwich+unit", "sandwich, q^-1 = q*", rotation.rotate_sandwich_unit, ("quat", "vec3"), 1),

@@ -205,17 +205,24 @@ def _rows(b, caches) -> tuple[list[dict], list[dict]]:
         row = {
             "n": n,
             "dtype": b["dtype"],
-            "time_s": stats.to_dict(),
+            "time_s": stats,
             "bytes_per_point": moved,
             "working_set_bytes": ws,
         }
         row |= {"cache_level": machine.cache_level_of(ws, caches) if t else None, "sets": k, "other_load": load}
         if e.case is None:
-            floor_s[e.traffic] = stats.median
-            floors.append(row | {"name": e.name, "traffic": e.traffic, "bandwidth_gbs": moved * n / stats.median / 1e9})
+            floor_s[e.traffic] = stats["median"]
+            floors.append(
+                row | {"name": e.name, "traffic": e.traffic, "bandwidth_gbs": moved * n / stats["median"] / 1e9}
+            )
         else:
             f = floor_s.get(e.traffic)
-            eff = f / stats.median if f and stats.median > 0 else None
-            row |= {"suite": b["suite"], "case": e.name, "group": e.case.group, "ns_per_point": stats.median / n * 1e9}
+            eff = f / stats["median"] if f and stats["median"] > 0 else None
+            row |= {
+                "suite": b["suite"],
+                "case": e.name,
+                "group": e.case.group,
+                "ns_per_point": stats["median"] / n * 1e9,
+            }
             results.append(row | {"floor_s": f, "efficiency": eff})
     return floors, results

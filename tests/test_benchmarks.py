@@ -186,7 +186,7 @@ def test_sample_plan_respects_budget_and_floor():
 
 def test_summarize():
     s = timing.summarize([3.0, 1.0, 2.0, 4.0, 5.0], inner=7)
-    assert (s.median, s.min, s.samples, s.inner, s.p25, s.p75) == (3.0, 1.0, 5, 7, 2.0, 4.0)
+    assert s == {"median": 3.0, "min": 1.0, "p25": 2.0, "p75": 4.0, "samples": 5, "inner": 7}
 
 
 def test_clocks_per_device():
