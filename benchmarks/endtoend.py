@@ -1,14 +1,13 @@
 """End to end against PCL: ``quatbatch rotate`` on a binary PLY beside ``pcl_transform_point_cloud``
-(Debian's pcl-tools) on the same cloud as binary PCD, each a fresh process, measured back to back.
+(Debian's pcl-tools) on the same cloud as binary PCD, each a fresh process, back to back.
 
-``measure(points, workdir)`` writes the cloud (float32 x, y, z, one quaternion, the command's
-default float64 compute), reads both files once so that they come from the page cache, then per
-repeat runs each command with its output removed and ``sync`` done first (so that neither pays
-for the other's writeback) and records its wall time from fork to exit, its peak RSS
-(``wait4``), and for quatbatch the time from its start to the first byte of its output (the
-temporary file beside OUT, polled every 0.5 ms). The same for a bare ``import quatbatch.numpy``.
-pcl-tools is optional: without it the PCL fields say why. ``markdown(result)`` renders the
-report's section. PCL's ``-quat`` takes x, y, z, w (checked by hand: 0,0,s,s turns x to y).
+``measure(points, workdir)`` writes the cloud (float32 x, y, z; one quaternion; the command's default
+float64 compute), reads both files once into the page cache, then per repeat runs each command with
+its output removed and ``sync`` done first (neither pays for the other's writeback): wall time from
+fork to exit, peak RSS (``wait4``), and for quatbatch the time to the first byte of its output (its
+temporary file beside OUT, polled every 0.5 ms); the same for a bare ``import quatbatch.numpy``.
+Without pcl-tools the PCL fields say why. ``markdown(result)`` renders the report's section
+(``python -m benchmarks --endtoend POINTS``). PCL's ``-quat`` takes x, y, z, w.
 """
 
 from __future__ import annotations
@@ -111,21 +110,17 @@ def _version(name: str) -> str | None:
 
 
 def _pcl_version() -> str | None:
-    if shutil.which("dpkg-query") is None:
-        return None
-    out = subprocess.run(["dpkg-query", "-W", "-f=${Version}", "pcl-tools"], capture_output=True, text=True)
-    return out.stdout.strip() or None
+    query = ["dpkg-query", "-W", "-f=${Version}", "pcl-tools"]
+    return (
+        subprocess.run(query, capture_output=True, text=True).stdout.strip() or None if shutil.which(query[0]) else None
+    )
 
 
 def measure(points: int, workdir: Path, repeats: int = 3) -> dict:
-    """The end-to-end comparison on a cloud of ``points`` float32 points, written in ``workdir``.
-
-    Returns:
-        A JSON-able dict: ``quatbatch``, ``pcl`` (``found`` False and ``reason`` without
-        pcl-tools) and ``bare_import`` each with ``wall_s`` (median), ``walls_s``,
-        ``peak_rss_bytes`` (max), ``first_byte_s`` (median); ``speedup`` (PCL's median wall over
-        quatbatch's, or None), ``rss_over_bare_bytes``, ``targets``, ``commands``, ``versions``.
-    """
+    """The comparison on a cloud of ``points`` float32 points written in ``workdir``, as JSON: ``quatbatch``,
+    ``pcl`` (``found``, ``reason``) and ``bare_import`` each with ``wall_s`` (median), ``walls_s``,
+    ``peak_rss_bytes`` (max), ``first_byte_s`` (median); ``speedup`` (PCL's median wall over quatbatch's, or
+    None), ``rss_over_bare_bytes``, ``targets``, ``commands``, ``versions``."""
     workdir = Path(workdir)
     workdir.mkdir(parents=True, exist_ok=True)
     ply, pcd = workdir / "cloud.ply", workdir / "cloud.pcd"
@@ -162,8 +157,7 @@ def measure(points: int, workdir: Path, repeats: int = 3) -> dict:
         "found": bool(pcl),
         "reason": None if pcl else f"{PCL} not found on PATH (apt-get install pcl-tools)",
     }
-    if pcl_cmd:
-        result["pcl"].update(_summary(runs["pcl"]))
+    result["pcl"] |= _summary(runs["pcl"]) if pcl_cmd else {}
     qb, bare = result["quatbatch"], result["bare_import"]
     result.update(
         points=points,
@@ -173,13 +167,8 @@ def measure(points: int, workdir: Path, repeats: int = 3) -> dict:
         rss_over_bare_bytes=qb["peak_rss_bytes"] - bare["peak_rss_bytes"],
         targets=TARGETS,
         commands={"quatbatch": qb_cmd, "pcl": pcl_cmd, "bare_import": bare_cmd},
-        versions={
-            "quatbatch": _version("quatbatch"),
-            "warp-lang": _version("warp-lang"),
-            "numpy": _version("numpy"),
-            "python": platform.python_version(),
-            "pcl-tools": _pcl_version() if pcl else None,
-        },
+        versions={k: _version(k) for k in ("quatbatch", "warp-lang", "numpy")}
+        | {"python": platform.python_version(), "pcl-tools": _pcl_version() if pcl else None},
         machine={"cpus": os.cpu_count(), "load_1min": os.getloadavg()[0]},
     )
     return result
@@ -187,8 +176,8 @@ def measure(points: int, workdir: Path, repeats: int = 3) -> dict:
 
 def markdown(result: dict) -> list[str]:
     """The report's section: the table, the targets and the commands (or why PCL was skipped)."""
-    qb, pcl, bare, t = result["quatbatch"], result["pcl"], result["bare_import"], result["targets"]
-    mb = 1e6
+    qb, pcl, bare, t, mb = result["quatbatch"], result["pcl"], result["bare_import"], result["targets"], 1e6
+    first = f"{qb['first_byte_s']:.2f} s" if qb["first_byte_s"] is not None else "n/a"
     lines = [
         "## End to end against PCL",
         "",
@@ -196,39 +185,26 @@ def markdown(result: dict) -> list[str]:
         f"quaternion, the default float64 compute; median of {result['repeats']} runs back to back "
         f"(load {result['machine']['load_1min']:.2f} on {result['machine']['cpus']} CPUs).",
         "",
-    ]
-    if not pcl["found"]:
-        lines += [f"PCL skipped: {pcl['reason']}.", ""]
-    lines += ["| | wall | peak RSS | first output byte |", "| --- | --- | --- | --- |"]
-    first = f"{qb['first_byte_s']:.2f} s" if qb["first_byte_s"] is not None else "n/a"
-    lines.append(
-        f"| `quatbatch rotate` (binary PLY) | {qb['wall_s']:.2f} s | {qb['peak_rss_bytes'] / mb:.0f} MB | {first} |"
-    )
-    if pcl["found"]:
-        lines.append(f"| `{PCL}` (binary PCD) | {pcl['wall_s']:.2f} s | {pcl['peak_rss_bytes'] / mb:.0f} MB | |")
-    lines.append(
-        f'| `python -c "import quatbatch.numpy"` | {bare["wall_s"]:.2f} s | {bare["peak_rss_bytes"] / mb:.0f} MB | |'
-    )
-    lines.append("")
-    checks = []
+        *([f"PCL skipped: {pcl['reason']}.", ""] if not pcl["found"] else []),
+        "| | wall | peak RSS | first output byte |",
+        "| --- | --- | --- | --- |",
+        f"| `quatbatch rotate` (binary PLY) | {qb['wall_s']:.2f} s | {qb['peak_rss_bytes'] / mb:.0f} MB | {first} |",
+        *([f"| `{PCL}` (binary PCD) | {pcl['wall_s']:.2f} s | {pcl['peak_rss_bytes'] / mb:.0f} MB | |"] if pcl["found"] else []),
+        f'| `python -c "import quatbatch.numpy"` | {bare["wall_s"]:.2f} s | {bare["peak_rss_bytes"] / mb:.0f} MB | |',
+        "",
+    ]  # fmt: skip
+    verdict = {True: "pass", False: "**fail**"}
+    over, checks = result["rss_over_bare_bytes"], []
     if result["speedup"] is not None:
         ok = result["speedup"] >= t["speedup_min"]
-        checks.append(
-            f"speed-up over PCL {result['speedup']:.2f}x (>= {t['speedup_min']:g}x: {'pass' if ok else '**fail**'})"
-        )
-    over = result["rss_over_bare_bytes"]
+        checks.append(f"speed-up over PCL {result['speedup']:.2f}x (>= {t['speedup_min']:g}x: {verdict[ok]})")
+    ok = over <= t["rss_over_bare_max_bytes"]
     checks.append(
-        f"RSS over a bare import {over / mb:.0f} MB (<= {t['rss_over_bare_max_bytes'] / mb:.0f} MB: "
-        f"{'pass' if over <= t['rss_over_bare_max_bytes'] else '**fail**'})"
+        f"RSS over a bare import {over / mb:.0f} MB (<= {t['rss_over_bare_max_bytes'] / mb:.0f} MB: {verdict[ok]})"
     )
     if qb["first_byte_s"] is not None:
         ok = qb["first_byte_s"] < t["first_byte_max_s"]
-        checks.append(
-            f"first output byte {qb['first_byte_s']:.2f} s (< {t['first_byte_max_s']:g} s: {'pass' if ok else '**fail**'})"
-        )
+        checks.append(f"first output byte {qb['first_byte_s']:.2f} s (< {t['first_byte_max_s']:g} s: {verdict[ok]})")
     lines += ["; ".join(checks) + ".", "", "Commands:", ""]
-    for name, cmd in result["commands"].items():
-        if cmd:
-            lines.append(f"- {name}: `{shlex.join(cmd)}`")
-    versions = ", ".join(f"{k} {v}" for k, v in result["versions"].items() if v)
-    return lines + ["", f"Versions: {versions}.", ""]
+    lines += [f"- {name}: `{shlex.join(cmd)}`" for name, cmd in result["commands"].items() if cmd]
+    return lines + ["", f"Versions: {', '.join(f'{k} {v}' for k, v in result['versions'].items() if v)}.", ""]

@@ -15,11 +15,14 @@ from typing import Any
 import warp as wp
 
 from quatbatch.kernels.quaternion import hamilton_product, normalize
+from quatbatch.kernels.rotation import rotate_rodrigues
+from quatbatch.kernels.types import load_quat, load_vec3, store_vec3
 
-_VEC3 = {wp.float32: wp.vec3f, wp.float64: wp.vec3d}
-_VEC4 = {wp.float32: wp.types.vector(4, wp.float32), wp.float64: wp.types.vector(4, wp.float64)}
-_QUAT = {wp.float32: wp.quatf, wp.float64: wp.quatd}
-_MAT33 = {wp.float32: wp.mat33f, wp.float64: wp.mat33d}
+VEC3 = {wp.float32: wp.vec3f, wp.float64: wp.vec3d}
+VEC4 = {wp.float32: wp.types.vector(4, wp.float32), wp.float64: wp.types.vector(4, wp.float64)}
+QUAT = {wp.float32: wp.quatf, wp.float64: wp.quatd}
+MAT33 = {wp.float32: wp.mat33f, wp.float64: wp.mat33d}
+BLOCK = 8  # points per thread of the blocked variant
 
 
 @wp.kernel(enable_backward=False)
@@ -81,30 +84,6 @@ def matrix_chain(
         out[c, k] = r
 
 
-for _scalar in (wp.float32, wp.float64):
-    wp.overload(
-        warp_quat_rotate,
-        [wp.array(dtype=_QUAT[_scalar]), wp.array(dtype=_VEC3[_scalar]), wp.array(dtype=_VEC3[_scalar])],
-    )
-    wp.overload(
-        quaternion_chain,
-        [wp.array(dtype=_VEC4[_scalar]), wp.array(dtype=int), int, wp.array2d(dtype=_VEC4[_scalar])],
-    )
-    wp.overload(
-        matrix_chain,
-        [wp.array(dtype=_MAT33[_scalar]), wp.array(dtype=int), int, wp.array2d(dtype=_MAT33[_scalar])],
-    )
-
-VEC3, VEC4, QUAT, MAT33 = _VEC3, _VEC4, _QUAT, _MAT33
-
-
-from quatbatch.kernels.rotation import rotate_rodrigues  # noqa: E402
-from quatbatch.kernels.types import load_quat, load_vec3, store_vec3  # noqa: E402
-
-#: points per thread of the blocked variant
-BLOCK = 8
-
-
 @wp.kernel(enable_backward=False, module="unique")  # own module: its own object file to inspect
 def rodrigues_vec_typed(q: wp.array(dtype=Any), v: wp.array(dtype=Any), out: wp.array(dtype=Any)):
     """One point per thread on vec4 / vec3 arrays: the first kernel a Warp user writes."""
@@ -130,6 +109,10 @@ def rodrigues_blocked(q: wp.array(dtype=Any), v: wp.array(dtype=Any), out: wp.ar
 
 
 for _s in (wp.float32, wp.float64):
-    wp.overload(rodrigues_vec_typed, [wp.array(dtype=_VEC4[_s]), wp.array(dtype=_VEC3[_s]), wp.array(dtype=_VEC3[_s])])
-    wp.overload(rodrigues_start_offset, [wp.array(dtype=_s)] * 3 + [int])
-    wp.overload(rodrigues_blocked, [wp.array(dtype=_s)] * 3)
+    _a, _a2 = (lambda t: wp.array(dtype=t)), (lambda t: wp.array2d(dtype=t))
+    wp.overload(warp_quat_rotate, [_a(QUAT[_s]), _a(VEC3[_s]), _a(VEC3[_s])])
+    wp.overload(quaternion_chain, [_a(VEC4[_s]), _a(int), int, _a2(VEC4[_s])])
+    wp.overload(matrix_chain, [_a(MAT33[_s]), _a(int), int, _a2(MAT33[_s])])
+    wp.overload(rodrigues_vec_typed, [_a(VEC4[_s]), _a(VEC3[_s]), _a(VEC3[_s])])
+    wp.overload(rodrigues_start_offset, [_a(_s)] * 3 + [int])
+    wp.overload(rodrigues_blocked, [_a(_s)] * 3)

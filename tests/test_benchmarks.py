@@ -508,6 +508,22 @@ def test_mmap_note_counts_the_dtype_of_the_output():
     assert "mmap threshold" not in f32 and "mmap threshold" in f64
 
 
+def test_the_end_to_end_section_is_rendered_from_the_json():
+    doc = report.finite(_synthetic_doc())
+    run_ = {"wall_s": 0.8, "walls_s": [0.8], "peak_rss_bytes": 193e6, "first_byte_s": 0.5}
+    doc["endtoend"] = {"quatbatch": run_, "bare_import": run_ | {"peak_rss_bytes": 63e6, "first_byte_s": None}}
+    doc["endtoend"] |= {"pcl": {"found": False, "reason": "pcl_transform_point_cloud not found on PATH"}}
+    doc["endtoend"] |= {"points": 1000, "repeats": 1, "speedup": None, "rss_over_bare_bytes": 130e6}
+    doc["endtoend"] |= {"targets": {"speedup_min": 2.0, "rss_over_bare_max_bytes": 150e6, "first_byte_max_s": 1.0}}
+    doc["endtoend"] |= {"commands": {"quatbatch": ["quatbatch", "rotate"]}, "versions": {"numpy": "2"}}
+    doc["endtoend"] |= {"machine": {"cpus": 2, "load_1min": 0.5}}
+    report.validate(doc)
+    md = render.markdown(doc, [])
+    assert "## End to end against PCL" in md and "PCL skipped: pcl_transform_point_cloud not found" in md
+    assert md.index("## End to end against PCL") < md.index("## Notes")
+    assert "## End to end" not in render.markdown(report.finite(_synthetic_doc()), [])
+
+
 def test_plot_target_line_is_the_device_bound():
     cpu, gpu = _synthetic_doc(), _synthetic_doc(32_000_000, device="cuda")
     assert render.target_line(cpu) == (0.6, "target at N=4e6 (0.6)")
