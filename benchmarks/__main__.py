@@ -58,16 +58,13 @@ def main(argv: list[str] | None = None) -> int:
         ):
             print(path)
         return 0
-    config, changes = defaults(args.device, args.quick), {}
-    try:
-        if args.sizes:
+    changes = {"dtypes": (args.dtype,)} if args.dtype != "both" else {}
+    changes |= {"out": args.out} if args.out else {}
+    if args.sizes:
+        try:
             changes["sizes"] = parse_sizes(args.sizes)
-    except ValueError as exc:
-        return error(str(exc))
-    if args.dtype != "both":
-        changes["dtypes"] = (args.dtype,)
-    if args.out:
-        changes["out"] = args.out
+        except ValueError as exc:
+            return error(str(exc))
     if args.repeats is not None:
         if args.repeats < 1:
             return error("--repeats must be at least 1")
@@ -76,7 +73,7 @@ def main(argv: list[str] | None = None) -> int:
         changes["only"] = tuple(p.strip() for p in args.only.split(",") if p.strip())
         if not cases.select(args.device, changes["only"]):
             return error(f"--only {args.only!r} matches no case (see --list)")
-    config = dataclasses.replace(config, **changes)
+    config = dataclasses.replace(defaults(args.device, args.quick), **changes)
 
     from .run import run
 

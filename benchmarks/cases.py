@@ -1,21 +1,13 @@
 """The measured cases, their memory traffic and their inputs, as data tables.
 
-A case is one row of ``CASES``: a name (``group/what``, what ``--only`` matches), a label, a group
-(the report's tables and plot panels), a ``build(inputs)`` that does every conversion outside the
-timed region and returns the timed zero-argument callable, and the key of its memory traffic in
-``TRAFFIC``. Adding a case is adding one row.
-
-Traffic (``TRAFFIC``) is what a case must move per point, one ``"reads > writes"`` pass after
-another, each operand named with its scalar count (``"q4 v3 > out3"``: a quaternion and a point
-read, a point written: 40 B in float32); ``scale`` counts storage narrower than the block's dtype
-(float16 in a float32 block). It sets the case's **floor**: a plain torch copy moving the same
-bytes over the same working set (``floor_callable``). Efficiency = floor time / case time.
-
-The peers marked "re-impl." are plain-torch re-implementations written after the libraries' public
-code (pytorch3d needs a matching compiled build, Isaac Lab needs Isaac Sim): pytorch3d's
-``quaternion_apply`` (two Hamilton products, ``quaternion_invert`` by sign flips) and Isaac Lab's
-``quat_apply`` (``t = 2 u x v; v + w t + u x t``, scalar first, plain instead of
-``torch.jit.script``, which does not fuse on the CPU).
+A case is one row of ``CASES``: a name (``group/what``; ``--only`` matches it), a label, a group (the
+report's tables and plot panels), a ``build(inputs)`` doing every conversion outside the timed region
+and returning the timed callable, and its traffic: what it must move per point, ``"reads > writes"``
+per pass with each operand's scalars (``"q4 v3 > out3"``: 40 B in float32), which sets its **floor**,
+a plain torch copy of the same bytes over the same working set. Efficiency = floor time / case time.
+The "re-impl." peers are plain-torch re-implementations after the libraries' public code (pytorch3d
+needs a matching compiled build, Isaac Lab needs Isaac Sim; its ``torch.jit.script`` does not fuse on
+the CPU, so it runs plain here).
 """
 
 from __future__ import annotations
@@ -62,8 +54,7 @@ TRAFFIC = {
 
 
 def traffic(key: str) -> dict:
-    """``TRAFFIC[key]`` as JSON: the spec, ``passes`` [[read, written] scalars per point], the
-    ``working_set`` (distinct scalars per point touched) and the ``scale``."""
+    """``TRAFFIC[key]`` as JSON: ``passes`` [[read, written] scalars per point], ``working_set`` (distinct ones)."""
     spec, scale = TRAFFIC[key]
     passes, seen = [], {}
     for p in spec.split(";"):

@@ -116,23 +116,17 @@ class Vec:
     def __getitem__(self, i):
         return self.c[i]
 
-    def __add__(self, o):
-        return Vec(a + b for a, b in zip(self.c, o.c))
-
-    def __sub__(self, o):
-        return Vec(a - b for a, b in zip(self.c, o.c))
-
     def __neg__(self):
         return Vec(-a for a in self.c)
 
     def __mul__(self, s):
         return NotImplemented if isinstance(s, (Vec, Mat)) else Vec(a * s for a in self.c)
 
-    def __rmul__(self, s):
-        return Vec(s * a for a in self.c)
 
-    def __truediv__(self, s):
-        return Vec(a / s for a in self.c)
+Vec.__add__ = lambda s, o: Vec(a + b for a, b in zip(s.c, o.c))
+Vec.__sub__ = lambda s, o: Vec(a - b for a, b in zip(s.c, o.c))
+Vec.__rmul__ = lambda s, k: Vec(k * a for a in s.c)
+Vec.__truediv__ = lambda s, k: Vec(a / k for a in s.c)  # Warp's vec / scalar: one division per component
 
 
 class Mat:

@@ -1,11 +1,8 @@
-"""The result document's schema, and the files a run writes (``<p>`` is ``cpu`` or ``gpu``):
-``<p>-results.json`` (the product: every figure, and the constants needed to render it),
-``<p>-report.md`` and ``<p>-time_per_point.png``, ``<p>-efficiency.png``, ``<p>-bars.png``
-(rendered from the JSON alone, ``render.py``), and ``report.md``, an index of the reports present.
-
-Schema (``schema_version`` 2; seconds; ``null`` where a figure was not measured or not finite), one
-line per object below: ``key:type`` with ``s`` str, ``i`` int, ``f`` number, ``b`` bool, ``l``
-list, ``d`` dict, ``?`` nullable, an upper-case name for a nested object and ``[X]`` a list of X.
+"""The files a run writes (``<p>``: ``cpu`` or ``gpu``): ``<p>-results.json``, the product (every figure and
+the constants needed to render it); ``<p>-report.md`` and ``<p>-{time_per_point,efficiency,bars}.png``
+rendered from it alone (``render.py``); ``report.md``, an index. Its schema (version 2; seconds; ``null``
+where not measured or not finite) is ``SPECS``, ``key:type`` per field: ``s`` str, ``i`` int, ``f`` number,
+``b`` bool, ``l`` list, ``d`` dict, ``?`` nullable, an upper-case name a nested object, ``[X]`` a list of X.
 """
 
 from __future__ import annotations
