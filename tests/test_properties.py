@@ -33,8 +33,9 @@ has its entry.
 
 Reproducing a failure: hypothesis prints the drawn ``Case`` (dtype, batch shapes, layouts,
 regimes, keywords and the seed of the values) and a ``@reproduce_failure`` blob (``print_blob``
-in the "ci" profile, tests/conftest.py). Known failures of the current core:
-tests/_known_failures.md.
+in the "ci" profile, tests/conftest.py). The suite has no known failures: what it found when it
+was written (single strided operators rotated wrongly, among others) is fixed, and each such
+finding has its own regression test in ``tests/test_reliability.py``.
 """
 
 from __future__ import annotations
@@ -47,7 +48,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pytest
 import torch
-from conftest import METHODS, TOL, assert_close, np_hamilton, quaternions, scipy_rotation
+from helpers import METHODS, TOL, assert_close, np_hamilton, quaternions, scipy_rotation
 from hypothesis import given
 from hypothesis import strategies as st
 from scipy.spatial.transform import RigidTransform, Rotation
@@ -81,7 +82,7 @@ def _rows(shape, trailing):
 
 
 def _draw_quat(rng, shape, regime):
-    # conftest's regimes (uniform on S^3, identity, angle ~1e-7, angle ~pi - 1e-7, |q| in
+    # helpers.py's regimes (uniform on S^3, identity, angle ~1e-7, angle ~pi - 1e-7, |q| in
     # [1e-3, 1e3]), each row with a random sign: q and -q are the same rotation
     q = quaternions(rng, _rows(shape, 1), regime)
     q = q * rng.choice([-1.0, 1.0], size=(len(q), 1))
@@ -157,7 +158,7 @@ def _draw_dual_quat(rng, shape, regime):
 
 
 def _draw_warp_transform(rng, shape, regime):
-    """Warp's (px, py, pz, qx, qy, qz, qw): a translation and a quaternion from conftest's regimes."""
+    """Warp's (px, py, pz, qx, qy, qz, qw): a translation and a quaternion from helpers.py's regimes."""
     n = _rows(shape, 1)
     q = quaternions(rng, n, regime)
     return np.concatenate([rng.normal(scale=3.0, size=(n, 3)), q[:, [1, 2, 3, 0]]], -1).reshape(shape)
@@ -561,7 +562,8 @@ class Op:
     ``options`` are keyword variants (``OMIT``: not passed); ``unit_only`` the option values valid
     only when every quaternion operand is unit. ``key`` maps outputs (library's and reference's
     alike, as float64 arrays) to a unique representation where the output's is not. ``out``:
-    accepts ``out=`` (for its single output); ``in_place``: the operand ``out=`` may be.
+    accepts ``out=`` (a tuple for several outputs); ``in_place``: the operand ``out=`` may be (by
+    default the first operand of the single output's trailing shape, if any).
     ``factor``: tolerance multiplier against the reference, per dtype, for ill-conditioned maps.
     """
 
@@ -572,7 +574,7 @@ class Op:
     options: Mapping[str, tuple] = field(default_factory=dict)
     unit_only: Mapping[str, tuple] = field(default_factory=dict)
     key: Callable[..., tuple[np.ndarray, ...]] | None = None
-    out: bool = False
+    out: bool = True
     in_place: str | None = None
     differentiable: bool = True
     factor: Mapping[torch.dtype, float] = field(default_factory=dict)
@@ -580,6 +582,12 @@ class Op:
     @property
     def fn(self) -> Callable:
         return getattr(qb, self.name)
+
+    @property
+    def in_place_operand(self) -> str | None:
+        if self.in_place is not None or len(self.outputs) != 1:
+            return self.in_place
+        return next((o.name for o in self.operands if o.trailing == self.outputs[0]), None)
 
     def __repr__(self):
         return f"Op({self.name})"
@@ -614,7 +622,6 @@ TABLE: tuple[Op, ...] = (
         lambda q, v, **_: _ref_rotate(q, v),
         options=ROTATION_OPTIONS,
         unit_only=UNIT_ONLY,
-        out=True,
         in_place="points",
     ),
     Op(
@@ -624,7 +631,6 @@ TABLE: tuple[Op, ...] = (
         lambda q, v, **_: _ref_rotate(q, v, frame=True),
         options=ROTATION_OPTIONS,
         unit_only=UNIT_ONLY,
-        out=True,
         in_place="points",
     ),
     Op(
@@ -638,7 +644,6 @@ TABLE: tuple[Op, ...] = (
         (Operand("matrix", (3, 3), MATRIX), V),
         ((3,),),
         lambda m, v: (np.einsum("...ij,...j->...i", m, v),),
-        out=True,
         in_place="points",
     ),
     Op("from_axis_angle", (Operand("axis", (3,), AXIS), Operand("angle", (), ANGLE)), ((4,),), _ref_from_axis_angle),
@@ -669,7 +674,6 @@ TABLE: tuple[Op, ...] = (
         lambda q, t, v, **_: _ref_transform(q, t, v),
         options=ROTATION_OPTIONS,
         unit_only=UNIT_ONLY,
-        out=True,
         in_place="points",
         factor=POSE_FACTOR,
     ),
@@ -680,7 +684,6 @@ TABLE: tuple[Op, ...] = (
         lambda q, t, v, **_: _ref_transform(q, t, v, inverse=True),
         options=ROTATION_OPTIONS,
         unit_only=UNIT_ONLY,
-        out=True,
         in_place="points",
         factor=POSE_FACTOR,
     ),
@@ -710,7 +713,6 @@ TABLE: tuple[Op, ...] = (
         (Operand("matrix", (4, 4), AFFINE_MATRIX), V),
         ((3,),),
         _ref_apply_homogeneous,
-        out=True,
         in_place="points",
         factor=POSE_FACTOR,
     ),
@@ -721,7 +723,6 @@ TABLE: tuple[Op, ...] = (
         (Operand("a", (8,), DUAL_QUAT), Operand("b", (8,), DUAL_QUAT)),
         ((8,),),
         _ref_dual_quaternion_multiply,
-        out=True,
         in_place="a",
         factor=POSE_FACTOR,
     ),
@@ -730,7 +731,6 @@ TABLE: tuple[Op, ...] = (
         (DQ, V),
         ((3,),),
         _ref_dual_quaternion_transform,
-        out=True,
         in_place="points",
         factor=POSE_FACTOR,
     ),
@@ -747,7 +747,6 @@ TABLE: tuple[Op, ...] = (
         ((4,),),
         _ref_slerp,
         key=_sign_free,
-        out=True,
         in_place="q0",
     ),
     Op(
@@ -756,7 +755,6 @@ TABLE: tuple[Op, ...] = (
         ((4,),),
         _ref_nlerp,
         key=_sign_free,
-        out=True,
         in_place="q0",
     ),
     Op(
@@ -1021,7 +1019,7 @@ def _call(op: Op, tensors, kwargs) -> tuple[torch.Tensor, ...]:
 
 
 def _close(actual, expected, dtype, batch_ndim, factor=1.0, what="", equal_nan=False):
-    """conftest's assert_close with the dtype's TOL, each row (the trailing dimensions) judged
+    """helpers.py's assert_close with the dtype's TOL, each row (the trailing dimensions) judged
     relative to its own magnitude: a small row is not let off by the batch's largest.
     ``equal_nan``: NaN where the other has NaN counts as equal (for comparing two library calls
     with each other, when values are another property's business)."""
@@ -1129,19 +1127,29 @@ def check_out(op: Op, case: Case):
     properties 1 and 2's business, so a wrong value is reported there, not twice."""
     ins = case.build(op)
     views = [b.view for b in ins]
-    want = _call(op, views, case.kwargs)[0]
+    wants = _call(op, views, case.kwargs)
     before = [_bits(b.base) for b in ins]
-    out = torch.full(tuple(want.shape), float("nan"), dtype=case.dtype)
-    assert op.fn(*views, **case.kwargs, out=out) is out
-    _close(out, want, case.dtype, len(case.batch), what=f"{op.name}: out= vs the functional result", equal_nan=True)
+    outs = tuple(torch.full(tuple(w.shape), float("nan"), dtype=w.dtype) for w in wants)
+    if len(outs) == 1:
+        assert op.fn(*views, **case.kwargs, out=outs[0]) is outs[0]
+    else:  # a tuple in, the same tuple's tensors back
+        got = op.fn(*views, **case.kwargs, out=outs)
+        assert isinstance(got, tuple) and len(got) == len(outs) and all(g is o for g, o in zip(got, outs))
+    for out, want in zip(outs, wants):
+        what = f"{op.name}: out= vs the functional result"
+        _close(out, want, case.dtype, len(case.batch), what=what, equal_nan=True)
     for b, bits, o in zip(ins, before, op.operands):
         assert torch.equal(_bits(b.base), bits), f"{op.name}(out=) modified `{o.name}`"
-    k = [o.name for o in op.operands].index(op.in_place)
+    name = op.in_place_operand
+    if name is None:  # several outputs, or no operand of the result's shape (mean, to_matrix)
+        return
+    want = wants[0]
+    k = [o.name for o in op.operands].index(name)
     if tuple(views[k].shape) == tuple(want.shape):
         target = _clone(views[k])
         args = [target if i == k else v for i, v in enumerate(views)]
         assert op.fn(*args, **case.kwargs, out=target) is target
-        _close(target, want, case.dtype, len(case.batch), what=f"{op.name}: out={op.in_place} in place", equal_nan=True)
+        _close(target, want, case.dtype, len(case.batch), what=f"{op.name}: out={name} in place", equal_nan=True)
 
 
 def check_gradients(op: Op, case: Case):
@@ -1333,7 +1341,13 @@ def test_sweep_threaded_views_give_the_result_of_contiguous_clones(op, k, batche
     _run_all(check_views_match_contiguous_clones, op, _sweep_cases(op, k, batches, layout, torch.float32, "first"))
 
 
-@pytest.mark.parametrize(("op", "k", "batches", "layout"), list(_sweep(THREADED_PATTERNS, OUT_OPS, grads=True)))
+#: the point transforms and the interpolations (the ops declared with an in-place operand)
+THREADED_GRAD_OPS = [op for op in TABLE if op.in_place is not None]
+
+
+@pytest.mark.parametrize(
+    ("op", "k", "batches", "layout"), list(_sweep(THREADED_PATTERNS, THREADED_GRAD_OPS, grads=True))
+)
 def test_sweep_threaded_gradients_through_views_match_contiguous_clones(op, k, batches, layout, threads):
     """The point transforms' backward kernels, cut into slices like their forward ones (the
     default method: the slicing is the same code for every form)."""
