@@ -38,6 +38,12 @@ GROUPS = {
     "compose": "composing rotations",
     "half": "quatbatch, half-precision storage (computed in float32)",
     "graph": "small batches replayed from a CUDA graph",
+    "frames": "quatbatch, frame ops (composition, conversion)",
+    "frames-peer": "peers, frame ops",
+    "poses": "quatbatch, rigid transforms",
+    "poses-peer": "peers, rigid transforms",
+    "interp": "quatbatch, interpolation, averaging, conversions",
+    "interp-peer": "peers, interpolation, averaging, conversions",
     "reference": "reference",
 }
 
@@ -50,6 +56,20 @@ TRAFFIC = {
     "compose_quaternion": ("p4 q4 > pq4", 1.0),
     "compose_matrix": ("A9 B9 > AB9", 1.0),
     "half": ("q4 v3 > out3", 0.5),
+    "q>q": ("q4 > out4", 1.0),
+    "q>R": ("q4 > R9", 1.0),
+    "R>q": ("R9 > q4", 1.0),
+    "q>aa": ("q4 > axis3 angle1", 1.0),
+    "aa>q": ("axis3 angle1 > q4", 1.0),
+    "q>e": ("q4 > e3", 1.0),
+    "e>q": ("e3 > q4", 1.0),
+    "pose": ("q4 t3 v3 > out3", 1.0),
+    "homogeneous": ("T16 v3 > out3", 1.0),
+    "homogeneous_built": ("q4 t3 > T16; T16 v3 > out3", 1.0),
+    "dual": ("dq8 v3 > out3", 1.0),
+    "interp": ("q4 r4 s1 > out4", 1.0),
+    "mean": ("q4 > m0.5", 1.0),  # sets of 8 quaternions, one mean each
+    "align": ("a3 b3 > q0.5", 1.0),
 }
 
 
@@ -58,7 +78,7 @@ def traffic(key: str) -> dict:
     spec, scale = TRAFFIC[key]
     passes, seen = [], {}
     for p in spec.split(";"):
-        sides = [[(name, int(k)) for name, k in re.findall(r"([A-Za-z]+)(\d+)", side)] for side in p.split(">")]
+        sides = [[(name, float(k)) for name, k in re.findall(r"([A-Za-z]+)([\d.]+)", side)] for side in p.split(">")]
         seen.update(x for side in sides for x in side)
         passes.append([scale * sum(c for _, c in side) for side in sides])
     return {"spec": spec, "scale": scale, "passes": passes, "working_set": scale * sum(seen.values())}
@@ -104,6 +124,31 @@ class Inputs:
     matrices_other = cached_property(lambda s: qb.to_matrix(s.q_other))
     q_xyzw = cached_property(lambda s: qb.wxyz_to_xyzw(s.q).contiguous())  # roma's, Warp's, SciPy's order
     numpy_points = cached_property(lambda s: s.points.cpu().numpy())
+    q_other_xyzw = cached_property(lambda s: qb.wxyz_to_xyzw(s.q_other).contiguous())
+    axis = cached_property(lambda s: s.axis_angle[0])
+    angle = cached_property(lambda s: s.axis_angle[1])
+    rotvec = cached_property(lambda s: qb.to_rotvec(s.q))
+    zxz = cached_property(lambda s: qb.to_euler_zxz(s.q))
+    phi = cached_property(lambda s: s.zxz[:, 0].contiguous())
+    theta = cached_property(lambda s: s.zxz[:, 1].contiguous())
+    psi = cached_property(lambda s: s.zxz[:, 2].contiguous())
+    xyz = cached_property(lambda s: qb.to_euler(s.q, "xyz"))
+    t = cached_property(lambda s: torch.randn(s.n, 3, dtype=s.dtype, generator=s._g).to(s.device))
+    t_shared = cached_property(lambda s: torch.randn(3, dtype=s.dtype, generator=s._g).to(s.device))
+    poses = cached_property(lambda s: qb.pose_to_matrix(s.q, s.t))
+    pose_shared = cached_property(lambda s: qb.pose_to_matrix(s.q_shared, s.t_shared))
+    dual = cached_property(lambda s: qb.to_dual_quaternion(s.q, s.t))
+    fraction = cached_property(lambda s: torch.rand(s.n, dtype=s.dtype, generator=s._g).to(s.device))
+    sets = cached_property(lambda s: s.q.reshape(-1, 8, 4))  # N/8 sets of 8 (N is a multiple of 8)
+    source_sets = cached_property(lambda s: s.points.reshape(-1, 8, 3))
+    target_sets = cached_property(lambda s: qb.rotate(s.q_shared, s.points).reshape(-1, 8, 3))
+
+    def get(self, name: str):
+        """An input by name; ``"name!"`` for its numpy copy (SciPy's peers), ``"name@xyzw"`` where
+        the name is a quaternion in Warp's, roma's and SciPy's order."""
+        if name.endswith("!"):
+            return self.get(name[:-1]).cpu().numpy()
+        return getattr(self, name.replace("@xyzw", "_xyzw"))
 
     @cached_property
     def scipy_rotation(self):
@@ -175,6 +220,156 @@ def _warp(x):
         return out
 
     return call
+
+
+def pytorch3d_quaternion_to_matrix(q):
+    """Re-implementation of pytorch3d's ``quaternion_to_matrix`` (two_s = 2 / |q|^2)."""
+    r, i, j, k = torch.unbind(q, -1)
+    s = 2.0 / (q * q).sum(-1)
+    # fmt: off
+    m = (1 - s * (j * j + k * k), s * (i * j - k * r), s * (i * k + j * r), s * (i * j + k * r), 1 - s * (i * i + k * k),
+         s * (j * k - i * r), s * (i * k - j * r), s * (j * k + i * r), 1 - s * (i * i + j * j))
+    # fmt: on
+    return torch.stack(m, -1).reshape(q.shape[:-1] + (3, 3))
+
+
+def pytorch3d_transform_points(matrix, points):
+    """pytorch3d's ``Transform3d.transform_points`` on column-vector 4x4s: pad with ones, multiply."""
+    ones = points.new_ones(points.shape[:-1] + (1,))
+    return (matrix @ torch.cat((points, ones), -1)[..., None])[..., :3, 0]
+
+
+def torch_slerp(q0, q1, s):
+    """The textbook slerp in plain torch (roma's ``unitquat_slerp`` takes one step list for all pairs)."""
+    d = (q0 * q1).sum(-1, keepdim=True)
+    q1, d = torch.where(d < 0, -q1, q1), d.abs().clamp(max=1.0)
+    theta, s = torch.acos(d), s[..., None]
+    w0, w1 = torch.sin((1 - s) * theta), torch.sin(s * theta)
+    return (w0 * q0 + w1 * q1) / torch.sin(theta).clamp_min(1e-12)
+
+
+def torch_mean(sets):
+    """Markley's mean in plain torch: the top eigenvector of sum q q^T by ``torch.linalg.eigh``."""
+    return torch.linalg.eigh((sets[..., :, None] * sets[..., None, :]).sum(-3))[1][..., -1]
+
+
+def _call(fn, *names, out=False, **kw):
+    """``fn(*inputs)`` on the named inputs (``Inputs.get``); ``out=True``: into outputs allocated once."""
+
+    def build(x):
+        args = [x.get(a) for a in names]
+        if not out:
+            return lambda: fn(*args, **kw)
+        r = fn(*args, **kw)
+        o = tuple(map(torch.zeros_like, r)) if isinstance(r, tuple) else torch.zeros_like(r)
+        return lambda: fn(*args, **kw, out=o)
+
+    return build
+
+
+def _roma_fn(name: str):
+    """roma's ``name``, imported on first use (roma is an optional peer)."""
+    return lambda *a: getattr(__import__("roma"), name)(*a)
+
+
+def _rot():
+    from scipy.spatial.transform import Rotation
+
+    return Rotation
+
+
+def _scipy_rigid_apply(q, t, v):
+    from scipy.spatial.transform import RigidTransform
+
+    return RigidTransform.from_components(t, _rot().from_quat(q, scalar_first=True)).apply(v)
+
+
+#: frame, pose and interpolation ops: name: (inputs, traffic, keywords, {peer: (label, function, inputs)}); each
+#: gets a fresh-output row, an out= row and its peers' rows, in float32 at 1e6 and the reference size ("ops"
+#: tier) and in the small-batch suite. Inputs by ``Inputs.get`` name ("q!": numpy, "q@xyzw": xyzw order).
+# fmt: off
+_R, _F = "roma.{}", "SciPy Rotation.{}"
+_ROMA = lambda f, *a: (_R.format(f), _roma_fn(f), a or ("q@xyzw",))  # noqa: E731
+_SCIPY = lambda label, f, *a: (_F.format(label), f, a or ("q!",))  # noqa: E731
+_quat = lambda q: _rot().from_quat(q, scalar_first=True)  # noqa: E731
+_euler = lambda seq: (  # noqa: E731
+    (lambda e: _roma_fn("euler_to_unitquat")(seq, e)), (lambda q: _roma_fn("unitquat_to_euler")(seq, q)))
+OPS = {
+    "multiply": (("q_other", "q"), "compose_quaternion", {}, {
+        "roma": _ROMA("quat_product", "q_other@xyzw", "q@xyzw"),
+        "pytorch3d-style": ("pytorch3d-style quaternion_raw_multiply (re-impl.)", _hamilton, ("q_other", "q")),
+        "scipy": _SCIPY("__mul__", lambda p, q: (_quat(p) * _quat(q)).as_quat(), "q_other!", "q!")}),
+    "conjugate": (("q",), "q>q", {}, {"roma": _ROMA("quat_conjugation"), "torch-cat": (
+        "torch.cat((w, -xyz))", lambda q: torch.cat((q[..., :1], -q[..., 1:]), -1), ("q",))}),
+    "inverse": (("q",), "q>q", {}, {"roma": _ROMA("quat_inverse"), "isaaclab-style": (
+        "Isaac-Lab-style quat_inv (re-impl.)",
+        lambda q: torch.cat((q[..., :1], -q[..., 1:]), -1) / (q * q).sum(-1, keepdim=True).clamp_min(1e-9), ("q",))}),
+    "normalize": (("q",), "q>q", {}, {"roma": _ROMA("quat_normalize"), "F.normalize": (
+        "torch.nn.functional.normalize", lambda q: torch.nn.functional.normalize(q, dim=-1), ("q",))}),
+    "to_matrix": (("q",), "q>R", {}, {"roma": _ROMA("unitquat_to_rotmat"), "pytorch3d-style": (
+        "pytorch3d-style quaternion_to_matrix (re-impl.)", pytorch3d_quaternion_to_matrix, ("q",)),
+        "scipy": _SCIPY("as_matrix", lambda q: _quat(q).as_matrix())}),
+    "from_matrix": (("matrices",), "R>q", {}, {"roma": _ROMA("rotmat_to_unitquat", "matrices"),
+        "scipy": _SCIPY("from_matrix", lambda m: _rot().from_matrix(m).as_quat(), "matrices!")}),
+    "to_axis_angle": (("q",), "q>aa", {}, {"roma": _ROMA("unitquat_to_rotvec"),
+        "scipy": _SCIPY("as_rotvec", lambda q: _quat(q).as_rotvec())}),
+    "from_axis_angle": (("axis", "angle"), "aa>q", {}, {"roma": _ROMA("rotvec_to_unitquat", "rotvec"),
+        "scipy": _SCIPY("from_rotvec", lambda r: _rot().from_rotvec(r).as_quat(), "rotvec!")}),
+    "from_euler_zxz": (("phi", "theta", "psi"), "e>q", {}, {
+        "roma": (_R.format("euler_to_unitquat"), _euler("zxz")[0], ("zxz",)),
+        "scipy": _SCIPY("from_euler", lambda e: _rot().from_euler("zxz", e).as_quat(), "zxz!")}),
+    "to_euler_zxz": (("q",), "q>e", {}, {"roma": (_R.format("unitquat_to_euler"), _euler("zxz")[1], ("q@xyzw",)),
+        "scipy": _SCIPY("as_euler", lambda q: _quat(q).as_euler("zxz"))}),
+    "apply_matrix": (("matrices", "points"), "matrix", {}, {}),
+    "transform": (("q", "t", "points"), "pose", {}, {
+        "4x4-pytorch3d-style": ("plain-torch 4x4 product, points padded (pytorch3d style)",
+                                pytorch3d_transform_points, ("poses", "points")),
+        "isaaclab-style": ("Isaac-Lab-style quat_apply + t (re-impl.)",
+                           lambda q, t, v: isaaclab_quat_apply(q, v) + t, ("q", "t", "points")),
+        "scipy": ("SciPy RigidTransform.apply", _scipy_rigid_apply, ("q!", "t!", "points!"))}),
+    "apply_homogeneous": (("poses", "points"), "homogeneous", {}, {}),
+    "dual_quaternion_transform": (("dual", "points"), "dual", {}, {}),
+    "slerp": (("q", "q_other", "fraction"), "interp", {}, {
+        "torch": ("plain-torch slerp (textbook formula)", torch_slerp, ("q", "q_other", "fraction"))}),
+    "nlerp": (("q", "q_other", "fraction"), "interp", {}, {}),
+    "from_euler": (("xyz",), "e>q", {"seq": "xyz"}, {"roma": (_R.format("euler_to_unitquat"), _euler("xyz")[0], ("xyz",)),
+        "scipy": _SCIPY("from_euler", lambda e: _rot().from_euler("xyz", e).as_quat(), "xyz!")}),
+    "to_euler": (("q",), "q>e", {"seq": "xyz"}, {"roma": (_R.format("unitquat_to_euler"), _euler("xyz")[1], ("q@xyzw",)),
+        "scipy": _SCIPY("as_euler", lambda q: _quat(q).as_euler("xyz"))}),
+    "from_rotvec": (("rotvec",), "e>q", {}, {"roma": _ROMA("rotvec_to_unitquat", "rotvec"),
+        "scipy": _SCIPY("from_rotvec", lambda r: _rot().from_rotvec(r).as_quat(), "rotvec!")}),
+    "to_rotvec": (("q",), "q>e", {}, {"roma": _ROMA("unitquat_to_rotvec"),
+        "scipy": _SCIPY("as_rotvec", lambda q: _quat(q).as_rotvec())}),
+    "mean": (("sets",), "mean", {}, {"torch-eigh": ("plain-torch eigh of sum q q^T", torch_mean, ("sets",))}),
+    "align": (("source_sets", "target_sets"), "align", {}, {
+        "roma": _ROMA("rigid_vectors_registration", "source_sets", "target_sets")}),
+}
+OP_GROUP = {**dict.fromkeys(("transform", "apply_homogeneous", "dual_quaternion_transform"), "poses"),
+            **dict.fromkeys(("slerp", "nlerp", "from_euler", "to_euler", "from_rotvec", "to_rotvec", "mean", "align"),
+                            "interp")}
+
+
+def _op_cases():
+    f32 = ("float32",)
+    for name, (ins, traffic, kw, peers) in OPS.items():
+        group, fn = OP_GROUP.get(name, "frames"), getattr(qb, name)
+        for out in (False, True):
+            yield Case(f"{group}/{name}" + "+out" * out, f"qb.{name}" + " into out=" * out, group,
+                       _call(fn, *ins, out=out, **kw), traffic, "ops", latency=True, dtypes=f32)
+        for peer, (label, f, args) in peers.items():
+            yield Case(f"{group}-peer/{name}-{peer}", label, f"{group}-peer", _call(f, *args), traffic, "ops",
+                       CPU if args[0].endswith("!") else ("cpu", "cuda"), latency=True, dtypes=f32)
+    yield from (Case(f"poses/transform-{m}+out", f"qb.transform {m} into out=", "poses",
+                     _call(qb.transform, "q", "t", "points", out=True, method=m), "pose", "ops", dtypes=f32)
+                for m in METHODS if m != DEFAULT)
+    yield Case("poses/transform-shared+out", "qb.transform, one shared pose, into out=", "poses",
+               _call(qb.transform, "q_shared", "t_shared", "points", out=True), "shared", "ops", dtypes=f32)
+    yield Case("poses-peer/transform-shared-4x4", "plain-torch 4x4 product, one shared pose (pytorch3d style)",
+               "poses-peer", _call(pytorch3d_transform_points, "pose_shared", "points"), "shared", "ops", dtypes=f32)
+    yield Case("poses/apply_homogeneous-built", "qb.apply_homogeneous(qb.pose_to_matrix(q, t), points)", "poses",
+               lambda x: lambda q=x.q, t=x.t, v=x.points: qb.apply_homogeneous(qb.pose_to_matrix(q, t), v),
+               "homogeneous_built", "ops", dtypes=f32)
+# fmt: on
 
 
 # --- builders -----------------------------------------------------------------------------
@@ -350,6 +545,7 @@ CASES = [
     Case("graph/isaaclab-style", "Isaac-Lab-style quat_apply, CUDA graph replay", "graph",
          _captured(lambda x: lambda q=x.q, v=x.points: isaaclab_quat_apply(q, v)), "forward", devices=CUDA,
          latency=True, sweep=False),
+    *_op_cases(),
     Case("reference/new-output", "torch.empty_like(points).fill_(0)", "reference",
          lambda x: lambda v=x.points: torch.empty_like(v).fill_(0), None,
          note="the cost of a fresh (N, 3) output alone: allocation, page faults on first write, the write"),

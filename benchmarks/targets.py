@@ -20,10 +20,23 @@ from collections.abc import Sequence
 
 import quatbatch as qb
 
-from .cases import DEFAULT, METHODS
+from .cases import DEFAULT, METHODS, OP_GROUP, OPS
 
 FORMS = [f"rotate/{m}" for m in METHODS]
 TORCH = ["peer/isaaclab-style", "peer/pytorch3d-style"]
+FAST_FRAME_OPS = ["multiply", "conjugate", "inverse", "normalize", "to_matrix"]
+FRAME_OPS = [*FAST_FRAME_OPS, "from_matrix", "to_axis_angle", "from_axis_angle", "from_euler_zxz", "to_euler_zxz"]
+INTERP_OPS = ["slerp", "from_euler", "to_euler", "from_rotvec", "to_rotvec"]
+POSE_FORMS = ["poses/transform+out", *(f"poses/transform-{m}+out" for m in METHODS if m != DEFAULT)]
+
+
+def op_case(name: str, out: bool = False) -> str:
+    return f"{OP_GROUP.get(name, 'frames')}/{name}" + "+out" * out
+
+
+def op_peers(name: str, *only: str) -> list[str]:
+    group = OP_GROUP.get(name, "frames")
+    return [f"{group}-peer/{name}-{p}" for p in OPS[name][3] if not only or p in only]
 
 
 def fastest(*names):
@@ -71,6 +84,35 @@ TARGETS = [
      fastest(*FORMS), fastest(*(f"half/{m}" for m in METHODS)), ">=", {"cuda": (1.6, None)}),
     ("threads", f"1 thread / {qb.get_num_threads()} threads: time ratio", "sweep",
      fastest(f"threads/{DEFAULT}@1"), fastest(f"rotate/{DEFAULT}"), ">=", {}),
+    # frames: each op into out= beside its own floor, against roma, and its fixed cost at 64
+    *((f"efficiency_out_{op}", f"qb.{op} into out=: efficiency (floor / time)", "sweep",
+       fastest(op_case(op, True)), None, ">=", {"cpu": (0.6 if op in FAST_FRAME_OPS else 0.4, None)})
+      for op in FRAME_OPS + ["apply_matrix"] + INTERP_OPS),
+    ("frames_vs_roma", "every frame op vs roma's equivalent: smallest speed-up", "sweep",
+     each(*(p for op in FRAME_OPS for p in op_peers(op, "roma"))), each(*(op_case(op) for op in FRAME_OPS)), ">=",
+     {"cpu": (5.0, None)}),
+    ("frames_fixed_cost", "every frame op on 64 elements vs qb.rotate on 64 points: worst time ratio", "latency",
+     each(*(op_case(op) for op in FRAME_OPS)), fastest(f"rotate/{DEFAULT}"), "<=", {"cpu": (1.25, None)}),
+    ("frames_vs_torch_64", "normalize and conjugate on 64 vs F.normalize and torch.cat: worst time ratio", "latency",
+     each(op_case("normalize"), op_case("conjugate")),
+     each(*op_peers("normalize", "F.normalize"), *op_peers("conjugate", "torch-cat")), "<=", {"cpu": (1.0, None)}),
+    ("frames_vs_roma_64", "every frame op on 64 elements vs roma's: worst time ratio", "latency",
+     each(*(op_case(op) for op in FRAME_OPS)), each(*(p for op in FRAME_OPS for p in op_peers(op, "roma"))), "<=",
+     {"cpu": (1.0, None)}),
+    *((f"backward_vs_isaaclab_{n}", f"qb.rotate forward + backward on {n} points vs the Isaac-Lab-style peer's: time ratio",
+       f"latency:{n}", fastest(f"grad/{DEFAULT}"), fastest("grad-peer/isaaclab-style"), "<=", {"cpu": (1.0, None)})
+      for n in (64, 1024)),
+    # poses
+    ("pose_efficiency_out", "fastest transform form into out=: efficiency (floor / time)", "sweep",
+     fastest(*POSE_FORMS), None, ">=", {"cpu": (0.6, None)}),
+    ("pose_vs_4x4", "every transform form into out= vs the plain-torch 4x4 product, per-point poses: smallest speed-up",
+     "sweep", fastest("poses-peer/transform-4x4-pytorch3d-style"), slowest(*POSE_FORMS), ">=", {"cpu": (10.0, None)}),
+    ("pose_shared_vs_4x4", "one shared pose into out= vs the plain-torch 4x4 product: speed-up", "sweep",
+     fastest("poses-peer/transform-shared-4x4"), fastest("poses/transform-shared+out"), ">=", {"cpu": (1.0, None)}),
+    # interpolation, averaging, conversions: each against its fastest peer at 1e6
+    *((f"{op}_vs_peers", f"qb.{op} vs its fastest peer at N = 1e6: speed-up", "sweep:1000000",
+       fastest(*op_peers(op)), fastest(op_case(op)), ">=", {"cpu": (5.0, None)})
+      for op in OP_GROUP if OP_GROUP[op] == "interp" and OPS[op][3]),
 ]
 # fmt: on
 
@@ -99,7 +141,8 @@ def evaluate(results: Sequence[dict], sizes, latency_sizes, reference_n: int, de
     small = 64 if 64 in latency_sizes else min(latency_sizes, default=None)
     rows = []
     for tid, description, suite, num, den, op, bounds in TARGETS:
-        size = n if suite == "sweep" else small
+        suite, _, at = suite.partition(":")  # "latency:1024", "sweep:1000000": a size of its own
+        size = int(at) if at else n if suite == "sweep" else small
         got = [r for r in results if r["suite"] == suite and r["n"] == size and r["dtype"] == "float32"]
         times = {r["case"]: r["time_s"]["median"] for r in got}
         a, b = _pick(num, times), _pick(den, times) if den else None
@@ -108,7 +151,13 @@ def evaluate(results: Sequence[dict], sizes, latency_sizes, reference_n: int, de
             value = next(r["efficiency"] for r in got if r["case"] == a[0][0])
             detail = f"{a[0][0]} {a[0][1] / size * 1e9:.3g} ns per point"
         elif a and b:
-            pairs = list(zip(a, b)) if len(a) == len(b) else [(a[0], x) for x in b]
+            pairs = (
+                list(zip(a, b))
+                if len(a) == len(b)
+                else [(x, b[0]) for x in a]
+                if len(b) == 1
+                else [(a[0], x) for x in b]
+            )
             ratios = [(x[1] / y[1], x, y) for x, y in pairs]
             value, x, y = (max if op == "<=" else min)(ratios, key=lambda r: r[0])
             unit, scale = ("us per call", 1e6) if suite == "latency" else ("ns per point", 1e9 / size)
