@@ -94,6 +94,7 @@ def sizes_for(config: Config, tier: str) -> tuple[int, ...]:
     """The sweep sizes a case of ``tier`` is measured at."""
     if tier == "slow":
         return tuple(n for n in config.sizes if n <= config.slow_max_n or n == config.reference_n)
-    if tier == "ops":  # the frame, pose and interpolation rows: where their targets are stated
-        return tuple(n for n in config.sizes if n in (1_000_000, config.reference_n)) or config.sizes[-1:]
+    if tier.startswith("ops"):  # the frame, pose and interpolation rows: where their targets are stated
+        at = (config.reference_n, 1_000_000) if tier == "ops+1e6" else (config.reference_n,)
+        return tuple(n for n in config.sizes if n in at) or config.sizes[-1:]
     return config.sizes
