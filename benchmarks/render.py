@@ -1,7 +1,6 @@
-"""The report and the plots, rendered from the result document alone: every constant they need (the
-library's default method and methods, each case's traffic, each target's bound) is read from the
-JSON, never from today's library, so ``--render`` re-creates a report byte for byte. The markdown is
-one template, ``TEMPLATE``: raw figures are its ``{doc[...]}`` fields, tables and sentences the rest."""
+"""The report and plots, rendered from the result document alone: every constant they need is read from
+the JSON, never from today's library, so ``--render`` re-creates a report byte for byte. The markdown is
+one template: raw figures are its ``{doc[...]}`` fields, tables and sentences the rest."""
 
 from __future__ import annotations
 
@@ -138,6 +137,15 @@ VERDICT = {
     "split": "The measurement is **split** between the quaternion and the matrix forms.",
 }
 NOTE_FORMS = ("rotate/rodrigues", "rotate/sandwich", "rotate/matrix", "apply_matrix")
+CODEGEN = """## Code generation on the CPU
+
+The library's `rotate_rodrigues` compiled four ways and run on one thread into an output allocated beforehand, \
+so only the generated loop differs. Packed / scalar: floating-point instructions on packed (SIMD, 4 to 16 lanes) \
+or single values in the module's object code (`objdump`, both dtypes' overloads together).
+
+{}
+
+"""
 
 
 def n_label(n) -> str:
@@ -148,16 +156,16 @@ def n_label(n) -> str:
     return f"{n / 10**e:g}e{e}" if n >= 1000 and n % 10 ** (e - 1) == 0 else str(n)
 
 
-def _unit(x, units, fmt, last):
-    return next((f"{x / k:{fmt}} {u}" for u, k in units if x >= k), last)
+def _unit(x, units, last):
+    return "-" if x is None else next((f"{x / k:.3g} {u}" for u, k in units if x >= k), last(x))
 
 
 def t_label(s) -> str:
-    return "-" if s is None else _unit(s, (("s", 1.0), ("ms", 1e-3), ("us", 1e-6)), ".3g", f"{s / 1e-9:.3g} ns")
+    return _unit(s, (("s", 1.0), ("ms", 1e-3), ("us", 1e-6)), lambda s: f"{s / 1e-9:.3g} ns")
 
 
 def b_label(b) -> str:
-    return "-" if b is None else _unit(b, (("GB", 1e9), ("MB", 1e6), ("kB", 1e3)), ".3g", f"{b:.0f} B")
+    return _unit(b, (("GB", 1e9), ("MB", 1e6), ("kB", 1e3)), lambda b: f"{b:.0f} B")
 
 
 def num(x, digits: int = 2) -> str:
@@ -173,8 +181,13 @@ def ratio(a, b) -> str:
 
 
 def table(header, rows) -> str:
-    lines = [header, ["---"] * len(header), *rows]
-    return "\n".join("| " + " | ".join(r) + " |" for r in lines)
+    return "\n".join("| " + " | ".join(r) + " |" for r in [header, ["---"] * len(header), *rows])
+
+
+def grid(header, keys, cols, cell, label=lambda k: f"`{k}`") -> str:
+    """A table of ``cell(key, col)`` per key and column, without the keys whose cells are all empty."""
+    rows = [[label(k)] + [cell(k, c) for c in cols] for k in keys]
+    return table(header, [r for r in rows if any(r[1:])])
 
 
 class Doc:
@@ -199,13 +212,12 @@ class Doc:
         r = self.row(case, n, dtype, suite)
         return r["time_s"]["median"] if r else None
 
-    def ns(self, case, n, dtype="float32") -> str:
+    def ns(self, case, n, dtype="float32", empty="-") -> str:
         r = self.row(case, n, dtype)
-        return num(r["ns_per_point"], 3) if r else "-"
+        return num(r["ns_per_point"], 3) if r else empty
 
     def bytes(self, traffic: str, dtype: str = "float32") -> int:
-        t = self.k["traffic"][traffic]
-        return round(sum(r + w for r, w in t["passes"]) * self.k["itemsize"][dtype])
+        return round(sum(map(sum, self.k["traffic"][traffic]["passes"])) * self.k["itemsize"][dtype])
 
     def fastest_form(self, n, dtype):
         return min(filter(None, (self.time(f"rotate/{m}", n, dtype) for m in self.k["methods"])), default=None)
@@ -228,22 +240,21 @@ def _traffic(d: Doc) -> str:
 def _targets(d: Doc) -> str:
     rows = []
     for r in d.doc["targets"]["rows"]:
-        result = "info" if r["threshold"] is None else {True: "**pass**", False: "**FAIL**", None: "n/a"}[r["passed"]]
-        bound = f"{r['op']} {num(r['threshold'])}" if r["threshold"] is not None else "-"
-        rows.append(
-            [r["description"], num(r["value"]), bound, num(r["aim"]), result, f"N={n_label(r['n'])}; {r['detail']}"]
-        )
+        info = r["threshold"] is None
+        result = "info" if info else {True: "**pass**", False: "**FAIL**", None: "n/a"}[r["passed"]]
+        bound = "-" if info else f"{r['op']} {num(r['threshold'])}"
+        detail = f"N={n_label(r['n'])}; {r['detail']}"
+        rows.append([r["description"], num(r["value"]), bound, num(r["aim"]), result, detail])
     return table(["target", "measured", "bound", "aim", "result", "detail"], rows)
 
 
 def _machine(d: Doc) -> dict:
-    m = d.doc["machine"]
-    caches = [f"L{c['level']} {b_label(c['size_bytes'])}" for c in m["caches"]]
+    m, card = d.doc["machine"], ""
     caches = [
-        s + (f" x{c['total_bytes'] // c['size_bytes']}" if c["total_bytes"] != c["size_bytes"] else "")
-        for s, c in zip(caches, m["caches"])
+        f"L{c['level']} {b_label(c['size_bytes'])}"
+        + (f" x{c['total_bytes'] // c['size_bytes']}" if c["total_bytes"] != c["size_bytes"] else "")
+        for c in m["caches"]
     ]
-    card = ""
     if c := m["cuda"]:
         card = f"- Card: **{c['name']}** (compute {c['capability']}, {b_label(c['memory_bytes'])}, L2 {b_label(c['l2_bytes'])}, "
         card += f"{c['multiprocessors']} SMs, CUDA {c['cuda_runtime']})\n"
@@ -268,6 +279,10 @@ def _bandwidth(d: Doc) -> str:
     return text + ".\n"
 
 
+def _per_dtype(d: Doc, *what) -> list[str]:
+    return [f"{dt} {w}" for dt in d.dtypes for w in what]
+
+
 def _all_cases(d: Doc) -> str:
     n, rows = d.n, []
     for c in [*d.names["sweep"], None]:  # None: the forward floor
@@ -286,16 +301,8 @@ def _all_cases(d: Doc) -> str:
         t = r["time_s"]
         ws = f"{b_label(r['working_set_bytes'])} ({r['cache_level']})" if r["working_set_bytes"] else "-"
         rows.append(row + [f"{(t['p75'] - t['p25']) / t['median']:.0%} ({t['samples']})", ws])
-    header = ["case", "group"] + [
-        f"{dt} {w}" for dt in d.dtypes for w in ("per point", "efficiency", "vs fastest form")
-    ]
+    header = ["case", "group", *_per_dtype(d, "per point", "efficiency", "vs fastest form")]
     return table(header + ["spread", "working set (float32)"], rows)
-
-
-def grid(header: list[str], keys, cols, cell, label=lambda k: f"`{k}`") -> str:
-    """A table of ``cell(key, col)`` per key and column, without the keys whose cells are all empty."""
-    rows = [[label(k)] + [cell(k, c) for c in cols] for k in keys]
-    return table(header, [r for r in rows if any(r[1:])])
 
 
 def _sweep(d: Doc) -> str:
@@ -304,34 +311,27 @@ def _sweep(d: Doc) -> str:
     for dt in d.dtypes:
 
         def ns(c, n, dt=dt):
-            if c in labels:
-                if not (f := d.floors.get(("forward", n, dt))):
-                    return ""
-                return (
-                    num(f["time_s"]["median"] / n * 1e9, 3)
-                    if c == "floor"
-                    else num(f["other_load"]) * (f["other_load"] is not None)
-                )
-            return num(r["ns_per_point"], 3) if (r := d.row(c, n, dt)) else ""
+            if c not in labels:
+                return d.ns(c, n, dt, "")
+            if not (f := d.floors.get(("forward", n, dt))):
+                return ""
+            if c == "floor":
+                return num(f["time_s"]["median"] / n * 1e9, 3)
+            return "" if f["other_load"] is None else num(f["other_load"])
 
         def eff(c, n, dt=dt):
-            return num(r["efficiency"]) if (r := d.row(c, n, dt)) and r["efficiency"] is not None else ""
+            return "" if (r := d.row(c, n, dt)) is None or r["efficiency"] is None else num(r["efficiency"])
 
-        out += [
-            f"### {dt}: nanoseconds per point",
-            grid(header, [*d.names["sweep"], *labels], d.sizes, ns, lambda c: labels.get(c, f"`{c}`")),
-        ]
+        keys, label = [*d.names["sweep"], *labels], lambda c: labels.get(c, f"`{c}`")
+        out += [f"### {dt}: nanoseconds per point", grid(header, keys, d.sizes, ns, label)]
         out += [f"### {dt}: efficiency (floor / time)", grid(header, d.names["sweep"], d.sizes, eff)]
     return "\n\n".join(out) + "\n\n"
 
 
 def _working_sets(d: Doc) -> str:
     def cell(n, dt):
-        return (
-            f"{b_label(f['working_set_bytes'])} ({f['cache_level']})"
-            if (f := d.floors.get(("forward", n, dt)))
-            else "-"
-        )
+        f = d.floors.get(("forward", n, dt))
+        return f"{b_label(f['working_set_bytes'])} ({f['cache_level']})" if f else "-"
 
     return grid(["N", *d.dtypes], d.sizes, d.dtypes, cell, n_label)
 
@@ -348,8 +348,6 @@ def _ratios(d: Doc) -> str:
 
 
 def _codegen(d: Doc) -> str:
-    if not d.doc["codegen"]:
-        return ""
     rows = []
     for r in d.doc["codegen"]:
         row = [f"`{r['case']}`", f"{r['packed']} / {r['scalar']}" if r["packed"] is not None else "n/a"]
@@ -357,25 +355,16 @@ def _codegen(d: Doc) -> str:
             t = d.time(r["case"], d.n, dt)
             row += [t_label(t / d.n) if t else "", ratio(t, d.time("codegen/library", d.n, dt))]
         rows.append(row)
-    header = ["variant", "packed / scalar instructions"] + [
-        f"{dt} {w}" for dt in d.dtypes for w in ("per point", "time / library's")
-    ]
-    return (
-        "## Code generation on the CPU\n\nThe library's `rotate_rodrigues` compiled four ways and run on one thread "
-        "into an output allocated beforehand, so only the generated loop differs. Packed / scalar: floating-point "
-        "instructions on packed (SIMD, 4 to 16 lanes) or single values in the module's object code (`objdump`, "
-        f"both dtypes' overloads together).\n\n{table(header, rows)}\n\n"
-    )
+    header = ["variant", "packed / scalar instructions", *_per_dtype(d, "per point", "time / library's")]
+    return CODEGEN.format(table(header, rows)) if rows else ""
 
 
 def _latency(d: Doc) -> str:
     sizes, dt = d.cfg["latency_sizes"], d.dtypes[0]
+    if not d.names["latency"]:
+        return "(not measured)"
     cell = lambda c, n: t_label(d.time(c, n, dt, "latency"))  # noqa: E731
-    return (
-        grid(["case"] + [f"N = {n}" for n in sizes], d.names["latency"], sizes, cell)
-        if d.names["latency"]
-        else "(not measured)"
-    )
+    return grid(["case"] + [f"N = {n}" for n in sizes], d.names["latency"], sizes, cell)
 
 
 def _counts(r: dict, *keys) -> list[str]:
@@ -383,9 +372,7 @@ def _counts(r: dict, *keys) -> list[str]:
 
 
 def _flops(d: Doc) -> str:
-    n = d.n
-    shown = [x for x in (max((s for s in d.sizes if s <= 100_000), default=min(d.sizes)), n) if x]
-    shown, rows = sorted(set(shown)), []
+    shown, rows = sorted({max((s for s in d.sizes if s <= 100_000), default=min(d.sizes)), d.n} - {None}), []
     for r in (r for r in d.doc["flops"] if r["name"].startswith(("rotate", "apply"))):
         row = _counts(r, "mul", "add", "div")
         row.insert(4, f"{r['compiled']['sqrt']}/{r['compiled']['trig']}")
@@ -398,18 +385,13 @@ def _flops(d: Doc) -> str:
 
 
 def _compose(d: Doc) -> tuple[str, str]:
-    setup = [d.flops[k] for k in ("to_matrix", "to_matrix+unit")]
-    setup = "; ".join(
-        f"`{r['name']}` {r['compiled']['mul']} mul + {r['compiled']['add']} add + {r['compiled']['div']} div"
-        for r in setup
-    )
+    c = [d.flops[k]["compiled"] | {"name": k} for k in ("to_matrix", "to_matrix+unit")]
+    setup = "; ".join(f"`{r['name']}` {r['mul']} mul + {r['add']} add + {r['div']} div" for r in c)
     measured = [s for s in d.sizes if d.row("compose/quaternion", s)]
     size, rows = d.n if d.n in measured else max(measured, default=None), []
     for k in ("compose/quaternion", "compose/matrix", "renormalize/quaternion", "renormalize/matrix"):
         m = d.row(k, size) if size else None
-        rows.append(
-            _counts(d.flops[k], "mul", "add", "div", "sqrt") + [d.ns(k, size), num(m["efficiency"]) if m else "-"]
-        )
+        rows.append(_counts(d.flops[k], "mul", "add", "div", "sqrt") + [d.ns(k, size), num(m and m["efficiency"])])
     header = ["operation", "mul", "add", "div", "sqrt", "flops", f"f32 ns each at N={n_label(size)}", "efficiency"]
     return setup, table(header, rows)
 
@@ -468,35 +450,30 @@ def _accuracy(d: Doc) -> tuple[str, str]:
     for r in d.doc["accuracy"]["rows"]:
         by.setdefault(r["case"], {})[r["dtype"]] = r
     cols = [(dt, w) for dt in d.dtypes for w in ("max", "rms")]
-    acc = grid(["case"] + [f"{dt} {w.replace('rms', 'RMS')} (eps)" for dt, w in cols], by, cols,
-               lambda c, k: num(by[c][k[0]][f"{k[1]}_eps"]) if k[0] in by[c] else "-")  # fmt: skip
+    cell = lambda c, k: num(by[c][k[0]][f"{k[1]}_eps"]) if k[0] in by[c] else "-"  # noqa: E731
+    acc = grid(["case", *(f"{dt} {w.replace('rms', 'RMS')} (eps)" for dt, w in cols)], by, cols, cell)
     marks, rows = d.doc["drift"]["checkpoints"], d.doc["drift"]["rows"]
     show = [i for i, m in enumerate(marks) if m in (100, 10_000) or i == len(marks) - 1]
     cell = lambda r, i: f"{r['median'][i]:.1e} ({r['max'][i]:.1e})"  # noqa: E731
     label = lambda r: f"{r['method']} | {'yes' if r['renormalize'] else 'no'} | {r['dtype']}"  # noqa: E731
-    return acc, grid(
-        ["product", "renormalised", "dtype"] + [f"after {marks[i]:,}" for i in show], rows, show, cell, label
-    )
+    header = ["product", "renormalised", "dtype", *(f"after {marks[i]:,}" for i in show)]
+    return acc, grid(header, rows, show, cell, label)
 
 
 def _notes(d: Doc) -> str:
     lines = [f"- `{c['name']}`: {c['note'].rstrip('.')}." for c in d.doc["cases"] if c["note"]]
     if slow := ", ".join(f"`{c['name']}`" for c in d.doc["cases"] if c["tier"] == "slow"):
-        lines.append(
-            f"- Measured up to N = {n_label(d.cfg['slow_max_n'])} and at N = {n_label(d.cfg['reference_n'])} only (slow, or large temporaries): {slow}."
-        )
+        top, ref = n_label(d.cfg["slow_max_n"]), n_label(d.cfg["reference_n"])
+        lines.append(f"- Measured up to N = {top} and at N = {ref} only (slow, or large temporaries): {slow}.")
     for dt in d.dtypes:
         alloc, best = d.time("reference/new-output", d.n, dt), d.fastest_form(d.n, dt)
         if alloc and best:
-            size = 3 * d.k["itemsize"][dt] * d.n  # the (N, 3) result in this dtype
-            text = (
+            size, mmap = 3 * d.k["itemsize"][dt] * d.n, d.k["mmap_threshold_bytes"]  # the (N, 3) result
+            lines.append(
                 f"- {dt}: a fresh `(N, 3)` output alone (`torch.empty_like(points).fill_(0)`, {b_label(size)}) takes "
-            )
-            text += (
                 f"{t_label(alloc)} at N = {n_label(d.n)}, {alloc / best:.0%} of the fastest method's {t_label(best)}."
+                + (MMAP.format(mmap >> 20) if d.doc["device"] == "cpu" and size > mmap else "")
             )
-            big = d.doc["device"] == "cpu" and size > d.k["mmap_threshold_bytes"]
-            lines.append(text + (MMAP.format(d.k["mmap_threshold_bytes"] >> 20) if big else ""))
     for s in d.doc["skipped"]:
         lines.append(f"- **Skipped** `{s['case']}` ({s['suite']}, N = {n_label(s['n'])}, {s['dtype']}): {s['reason']}")
     return "\n".join(lines)
@@ -556,8 +533,8 @@ def target_line(doc: dict) -> tuple[float, str] | None:
 
 
 def plots(doc: dict, out: Path, prefix: str) -> list[Path]:
-    """``<p>-time_per_point.png`` and ``<p>-efficiency.png`` (log-log against N, per panel and dtype, the
-    floor dotted) and ``<p>-bars.png`` (every case at the evaluation size, by dtype)."""
+    """``<p>-time_per_point.png``, ``<p>-efficiency.png`` (log-log against N, per panel and dtype, the floor
+    dotted) and ``<p>-bars.png`` (every case at the evaluation size, by dtype)."""
     import matplotlib
 
     matplotlib.use("Agg")  # files only, no display
@@ -567,29 +544,31 @@ def plots(doc: dict, out: Path, prefix: str) -> list[Path]:
     colors = [plt.get_cmap("tab10")(i) for i in range(10)] + [plt.get_cmap("Dark2")(i) for i in range(8)]
     where = doc["machine"]["cuda"]["name"] if doc["machine"]["cuda"] else doc["machine"]["cpu_model"]
     panels = [p for p in PANELS if any(d.case[c]["group"] in p[1] for c in d.names["sweep"])]
+
+    def save(fig, name):
+        paths.append(out / f"{prefix}-{name}.png")
+        fig.savefig(paths[-1], dpi=110)
+        plt.close(fig)
+
     for key in ("time_per_point", "efficiency"):
-        size = (7 * len(d.dtypes) + 2.6, 4.6 * len(panels))
+        eff, size = key == "efficiency", (7 * len(d.dtypes) + 2.6, 4.6 * len(panels))
         fig, axes = plt.subplots(len(panels), len(d.dtypes), figsize=size, squeeze=False, constrained_layout=True)
         for (row, (title, groups, floor)), (col, dt) in (
             (p, c) for p in enumerate(panels) for c in enumerate(d.dtypes)
         ):
             ax, lowest = axes[row][col], 1.0
             for i, c in enumerate(c for c in d.names["sweep"] if d.case[c]["group"] in groups):
-                pts = [
-                    (n, r["ns_per_point"] if key != "efficiency" else r["efficiency"])
-                    for n in d.sizes
-                    if (r := d.row(c, n, dt))
-                ]
-                if pts := [(n, y) for n, y in pts if y is not None]:
+                rows = [(n, d.row(c, n, dt)) for n in d.sizes]
+                if pts := [
+                    (n, y) for n, r in rows if r and (y := r["efficiency" if eff else "ns_per_point"]) is not None
+                ]:
                     lib = d.case[c]["group"] in LIBRARY
-                    style = {
-                        "linestyle": "-" if lib else "--",
-                        "marker": "o" if lib else "s",
-                        "linewidth": 1.6 if lib else 1.2,
-                    }
+                    style = dict(
+                        linestyle="-" if lib else "--", marker="o" if lib else "s", linewidth=1.6 if lib else 1.2
+                    )
                     ax.plot(*zip(*pts), label=c, color=colors[i % len(colors)], markersize=3.5, **style)
                     lowest = min(lowest, *(y for _, y in pts))
-            if key == "time_per_point":
+            if not eff:
                 if fl := [(n, f["time_s"]["median"] / n * 1e9) for n in d.sizes if (f := d.floors.get((floor, n, dt)))]:
                     ax.plot(
                         *zip(*fl), color="black", linestyle=":", linewidth=2.0, label="floor (copy of the same bytes)"
@@ -607,9 +586,7 @@ def plots(doc: dict, out: Path, prefix: str) -> list[Path]:
                 ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
         what = key.replace("_", " ")
         fig.suptitle(f"quatbatch {'GPU' if doc['device'] == 'cuda' else 'CPU'} benchmark: {what} against N ({where})")
-        paths.append(out / f"{prefix}-{key}.png")
-        fig.savefig(paths[-1], dpi=110)
-        plt.close(fig)
+        save(fig, key)
     fig, axes = plt.subplots(1, len(d.dtypes), figsize=(8 * len(d.dtypes), 9), squeeze=False, constrained_layout=True)
     order = list(d.k["groups"])
     for ax, dt in zip(axes[0], d.dtypes):
@@ -631,7 +608,5 @@ def plots(doc: dict, out: Path, prefix: str) -> list[Path]:
         ax.set_xlim(right=max(r["ns_per_point"] for r in rows) * 6)
         ax.grid(True, axis="x", which="both", alpha=0.3)
     fig.suptitle("All cases at one size (colour: group; efficiency = floor / time against each case's own bytes)")
-    paths.append(out / f"{prefix}-bars.png")
-    fig.savefig(paths[-1], dpi=110)
-    plt.close(fig)
+    save(fig, "bars")
     return paths
