@@ -1,48 +1,42 @@
 """Arithmetic per rotated vector and per composition, counted from the library's own formulas.
 
-Nothing here re-types a formula: the Python body of each ``@wp.func`` in ``quatbatch.kernels``
-runs on counting symbols, its ``wp`` (and every ``@wp.func`` it calls) swapped for a stand-in whose
-``vector``, ``dot``, ``cross``, ``@`` ... build an expression graph after Warp's native definitions
-(``dot`` is ``a0 b0 + a1 b1 + a2 b2``, ``cross`` 6 multiplies and 3 subtractions, ``vec / s`` one
-division per component, matrix products the naive sum of products). The graph is counted as the
-compiled code runs it (Warp builds CPU kernels without fast-math, so no algebra changes): common
-subexpressions once (a*b is b*a), unused results dropped, both sides of a select kept (branch-free
-code computes both) and comparisons live. ``compiled`` keeps the multiplications by the 0 of the
-sandwich's ``(0, v)`` (IEEE forbids folding ``0 * x``); ``zeros_folded`` folds them;
-``per_point_shared`` counts only what depends on the point (one quaternion shared by all points).
-Multiplies and adds are counted before any FMA fusion. The tests check a few counts made by hand.
+Nothing re-types a formula: the Python body of each ``@wp.func`` runs with ``wp`` (and every ``@wp.func``
+it calls) swapped for a stand-in that builds an expression graph after Warp's native definitions (``dot``
+a0 b0 + a1 b1 + a2 b2, ``cross`` 6 mul 3 sub, ``vec / s`` one division per component). The graph is
+counted as the compiled code runs it (Warp builds CPU kernels without fast-math): common subexpressions
+once, dead results dropped, both sides of a select and every comparison kept. ``zeros_folded`` folds the
+multiplications by the 0 of ``(0, v)`` that IEEE keeps; ``per_point_shared`` counts only what depends on
+the point. Multiplies and adds are counted before FMA fusion; the tests check a few counts made by hand.
 """
 
 from __future__ import annotations
 
 import types
-from typing import NamedTuple
+from collections import namedtuple
 
 from quatbatch.kernels import quaternion, rotation
 
 from . import warp_kernels
 
-_COMMUTATIVE = {"mul", "add"}
 #: graph ops tallied under another name: subtraction is an add; sine and cosine are trig
 _TALLY = {"sub": "add", "sin": "trig", "cos": "trig", "abs": "neg", "floor": "neg", "max": "cmp"}
 
 
 class _Graph:
-    """Hash-consed nodes (op, operands, constant): identical ones are one node."""
+    """Hash-consed nodes (op, operands, constant): identical ones are one node (a*b is b*a)."""
 
     def __init__(self, fold_zeros: bool):
         self.fold_zeros, self.nodes, self.deps, self.index = fold_zeros, [], [], {}
 
     def node(self, op, args=(), value=None, dep=0) -> int:
         key = (op, args, value)
-        if (found := self.index.get(key)) is not None:
-            return found
-        for a in args:
-            dep |= self.deps[a]  # bit mask of the arguments each node depends on
-        self.nodes.append(key)
-        self.deps.append(dep)
-        self.index[key] = len(self.nodes) - 1
-        return len(self.nodes) - 1
+        if key not in self.index:
+            for a in args:
+                dep |= self.deps[a]  # bit mask of the arguments each node depends on
+            self.index[key] = len(self.nodes)
+            self.nodes.append(key)
+            self.deps.append(dep)
+        return self.index[key]
 
     def zero(self, i: int) -> bool:
         return self.nodes[i][0] == "const" and self.nodes[i][2] == 0.0
@@ -57,10 +51,14 @@ class _Graph:
                 return args[0]
             if op == "sub" and self.zero(args[0]):
                 return self.apply("neg", args[1])
-        return self.node(op, tuple(sorted(args)) if op in _COMMUTATIVE else tuple(args))
+        return self.node(op, tuple(sorted(args)) if op in ("mul", "add") else tuple(args))
 
 
 _GRAPH: list[_Graph] = []  # the graph being built
+
+
+def _op(op: str, *xs: Scalar) -> Scalar:
+    return Scalar(node=_GRAPH[-1].apply(op, *(x.id for x in xs)))
 
 
 class Scalar:
@@ -79,71 +77,48 @@ class Scalar:
     def _bin(self, op, other, reverse=False):
         if (o := Scalar.of(other)) is None:
             return NotImplemented
-        a, b = (o, self) if reverse else (self, o)
-        return Scalar(node=_GRAPH[-1].apply(op, a.id, b.id))
+        return _op(op, o, self) if reverse else _op(op, self, o)
 
     def __neg__(self):
-        return _unary("neg", self)
+        return _op("neg", self)
 
     def _cmp(self, o, result: bool) -> bool:
         """Counted; takes the branch of a regular input (nonzero norms and angles: the generic path)."""
-        _GRAPH[-1].apply("cmp", self.id, Scalar.of(o).id)
+        _op("cmp", self, Scalar.of(o))
         return result
 
 
-for _py, _op in (("add", "add"), ("sub", "sub"), ("mul", "mul"), ("truediv", "div")):
-    setattr(Scalar, f"__{_py}__", lambda s, o, op=_op: s._bin(op, o))
-    setattr(Scalar, f"__r{_py}__", lambda s, o, op=_op: s._bin(op, o, True))
+for _py, _op_name in (("add", "add"), ("sub", "sub"), ("mul", "mul"), ("truediv", "div")):
+    setattr(Scalar, f"__{_py}__", lambda s, o, op=_op_name: s._bin(op, o))
+    setattr(Scalar, f"__r{_py}__", lambda s, o, op=_op_name: s._bin(op, o, True))
 for _py, _result in (("gt", True), ("ge", True), ("lt", False), ("le", False), ("eq", False), ("ne", True)):
     setattr(Scalar, f"__{_py}__", lambda s, o, r=_result: s._cmp(o, r))
 
 
-def _unary(op: str, x: Scalar) -> Scalar:
-    return Scalar(node=_GRAPH[-1].apply(op, x.id))
+class Vec(tuple):
+    """A vector of scalar expressions (Warp's ``wp.vector``): vec / scalar is one division per component."""
+
+    __neg__ = lambda s: Vec(-a for a in s)  # noqa: E731
+    __add__ = lambda s, o: Vec(a + b for a, b in zip(s, o))  # noqa: E731
+    __sub__ = lambda s, o: Vec(a - b for a, b in zip(s, o))  # noqa: E731
+    __mul__ = lambda s, k: NotImplemented if isinstance(k, tuple) else Vec(a * k for a in s)  # noqa: E731
+    __rmul__ = lambda s, k: Vec(k * a for a in s)  # noqa: E731
+    __truediv__ = lambda s, k: Vec(a / k for a in s)  # noqa: E731
 
 
-class Vec:
-    """A vector of scalar expressions (Warp's ``wp.vector``)."""
+class Mat(tuple):
+    """A matrix of scalar expressions, a tuple of rows (Warp's ``wp.matrix``); products are naive sums."""
 
-    __slots__ = ("c",)
-
-    def __init__(self, comps):
-        self.c = tuple(comps)
-
-    def __len__(self):
-        return len(self.c)
-
-    def __getitem__(self, i):
-        return self.c[i]
-
-    def __neg__(self):
-        return Vec(-a for a in self.c)
-
-    def __mul__(self, s):
-        return NotImplemented if isinstance(s, (Vec, Mat)) else Vec(a * s for a in self.c)
-
-
-Vec.__add__ = lambda s, o: Vec(a + b for a, b in zip(s.c, o.c))
-Vec.__sub__ = lambda s, o: Vec(a - b for a, b in zip(s.c, o.c))
-Vec.__rmul__ = lambda s, k: Vec(k * a for a in s.c)
-Vec.__truediv__ = lambda s, k: Vec(a / k for a in s.c)  # Warp's vec / scalar: one division per component
-
-
-class Mat:
-    """A matrix of scalar expressions, row-major (Warp's ``wp.matrix``)."""
-
-    __slots__ = ("r",)
-
-    def __init__(self, rows):
-        self.r = tuple(tuple(row) for row in rows)
+    def __new__(cls, rows):
+        return super().__new__(cls, map(tuple, rows))
 
     def __getitem__(self, rc):
-        return self.r[rc[0]][rc[1]]
+        return tuple.__getitem__(self, rc[0])[rc[1]]
 
     def __matmul__(self, o):
         if isinstance(o, Vec):  # Warp's mat-vec: each row's dot with v
-            return Vec(_dot(row, o.c) for row in self.r)
-        return Mat([[_dot(row, col) for col in zip(*o.r)] for row in self.r])
+            return Vec(_dot(row, o) for row in self)
+        return Mat([[_dot(row, col) for col in zip(*o)] for row in self])
 
 
 def _dot(a, b):
@@ -154,42 +129,42 @@ def _dot(a, b):
 
 
 def _normalize(v):  # Warp's builtin: v / length(v), with a guard against a zero length
-    length = _unary("sqrt", _dot(v.c, v.c))
+    length = _op("sqrt", _dot(v, v))
     _ = length > Scalar(0.0)
     return v / length
 
 
 def _max(x):  # Warp's max over a vector's components: one comparison per step
-    m = x.c[0]
-    for c in x.c[1:]:
-        m = Scalar(node=_GRAPH[-1].apply("max", m.id, c.id))
+    m = x[0]
+    for c in x[1:]:
+        m = _op("max", m, c)
     return m
 
 
 def _where(cond, a, b):
     """A select: both sides stay live; the select is no arithmetic (the comparison is counted where made)."""
     if isinstance(a, Vec):
-        return Vec(_where(cond, x, y) for x, y in zip(a.c, b.c))
+        return Vec(_where(cond, x, y) for x, y in zip(a, b))
     return Scalar(node=_GRAPH[-1].node("select", (Scalar.of(a).id, Scalar.of(b).id)))
 
 
 #: the part of ``warp`` the formulas use, on counting symbols
 _WP = types.SimpleNamespace(
-    abs=lambda x: Vec(_unary("abs", c) for c in x.c) if isinstance(x, Vec) else _unary("abs", x),
+    abs=lambda x: Vec(_op("abs", c) for c in x) if isinstance(x, Vec) else _op("abs", x),
     max=_max,
     where=_where,
     vector=lambda *c, length=None, dtype=None: Vec(c),
     matrix=lambda *c, shape=(3, 3), dtype=None: Mat([c[i * shape[1] : (i + 1) * shape[1]] for i in range(shape[0])]),
-    dot=lambda a, b: _dot(a.c, b.c),
+    dot=_dot,
     cross=lambda a, b: Vec([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]),
-    sqrt=lambda x: _unary("sqrt", x),
-    cos=lambda x: _unary("cos", x),
-    sin=lambda x: _unary("sin", x),
-    floor=lambda x: _unary("floor", x),
+    sqrt=lambda x: _op("sqrt", x),
+    cos=lambda x: _op("cos", x),
+    sin=lambda x: _op("sin", x),
+    floor=lambda x: _op("floor", x),
     nan=float("nan"),
     normalize=_normalize,
-    transpose=lambda m: Mat(zip(*m.r)),
-    outer=lambda a, b: Mat([[x * y for y in b.c] for x in a.c]),
+    transpose=lambda m: Mat(zip(*m)),
+    outer=lambda a, b: Mat([[x * y for y in b] for x in a]),
     static=lambda x: x,
 )
 _WARP_FUNCTION = type(quaternion.hamilton_product)  # warp's Function class, without its private path
@@ -208,52 +183,32 @@ def _rebind(fn):
     return types.FunctionType(py.__code__, glob, py.__name__, py.__defaults__, py.__closure__)
 
 
-class OpCount(NamedTuple):
-    """Multiplies, adds (and subtractions), divisions, negations, square roots, sines/cosines, comparisons."""
+class OpCount(namedtuple("OpCount", "mul add div neg sqrt trig cmp")):
+    """Multiplies, adds (and subtractions), divisions, negations, square roots, sines/cosines, comparisons;
+    ``flops`` is mul + add + div (negations fold into subtractions; roots and trig are listed apart)."""
 
-    mul: int = 0
-    add: int = 0
-    div: int = 0
-    neg: int = 0
-    sqrt: int = 0
-    trig: int = 0
-    cmp: int = 0
-
-    @property
-    def flops(self) -> int:
-        """mul + add + div (negations fold into subtractions; roots and trig are listed apart)."""
-        return self.mul + self.add + self.div
-
-    def to_dict(self) -> dict:
-        return self._asdict() | {"flops": self.flops}
-
-
-_KIND_SIZE = {"scalar": 1, "vec3": 3, "quat": 4, "mat33": 9}
+    flops = property(lambda self: self.mul + self.add + self.div)
 
 
 def _outputs(result) -> list[Scalar]:
-    if isinstance(result, tuple):
-        return [s for r in result for s in _outputs(r)]
-    return [result] if isinstance(result, Scalar) else list(result.c if isinstance(result, Vec) else sum(result.r, ()))
+    if isinstance(result, Scalar):
+        return [result]
+    if isinstance(result, (Vec, Mat)):
+        return list(result) if isinstance(result, Vec) else list(sum(result, ()))
+    return [s for r in result for s in _outputs(r)]  # several results
 
 
 def count(fn, kinds: tuple[str, ...], *, fold_zeros: bool = False, depends_on: int | None = None) -> OpCount:
     """Operations ``fn`` (a ``@wp.func``, or a function of counting symbols) executes on arguments of
-    ``kinds`` (``"scalar"``, ``"vec3"``, ``"quat"``, ``"mat33"``): those reachable from its result
-    and its comparisons; with ``depends_on``, only those depending on that argument."""
+    ``kinds`` (scalar, vec3, quat, mat33): those reachable from its result and its comparisons; with
+    ``depends_on``, only those depending on that argument."""
     g = _Graph(fold_zeros)
     _GRAPH.append(g)
     try:
         args = []
         for i, k in enumerate(kinds):
-            leaves = [Scalar(node=g.node("leaf", (), (i, c), dep=1 << i)) for c in range(_KIND_SIZE[k])]
-            args.append(
-                leaves[0]
-                if k == "scalar"
-                else Mat([leaves[j : j + 3] for j in (0, 3, 6)])
-                if k == "mat33"
-                else Vec(leaves)
-            )
+            s = [Scalar(node=g.node("leaf", (), (i, c), dep=1 << i)) for c in range(_SIZE[k])]
+            args.append(s[0] if k == "scalar" else Mat([s[0:3], s[3:6], s[6:9]]) if k == "mat33" else Vec(s))
         outs = _outputs((_rebind(fn) if isinstance(fn, _WARP_FUNCTION) else fn)(*args))
     finally:
         _GRAPH.pop()
@@ -270,22 +225,18 @@ def count(fn, kinds: tuple[str, ...], *, fold_zeros: bool = False, depends_on: i
     return OpCount(**totals)
 
 
+_SIZE = {"scalar": 1, "vec3": 3, "quat": 4, "mat33": 9}
+QV, AXIS_ANGLE = ("quat", "vec3"), ("vec3", "scalar", "vec3")  # argument kinds
 #: (name: its case or a short key, label, the @wp.func counted, argument kinds, the point argument or None)
 ROTATION_FORMULAS = (
-    ("rotate/sandwich", "sandwich q (0, v) q^-1", rotation.rotate_sandwich, ("quat", "vec3"), 1),
-    ("rotate/sandwich+unit", "sandwich, q^-1 = q*", rotation.rotate_sandwich_unit, ("quat", "vec3"), 1),
-    ("rotate/rodrigues", "vector form / |q|^2", rotation.rotate_rodrigues, ("quat", "vec3"), 1),
-    ("rotate/rodrigues+unit", "vector form, |q| = 1", rotation.rotate_rodrigues_unit, ("quat", "vec3"), 1),
-    ("rotate/matrix", "R(q/|q|) v", rotation.rotate_matrix, ("quat", "vec3"), 1),
-    ("rotate/matrix+unit", "R(q) v, 1 - 2y^2 - 2z^2 form", rotation.rotate_matrix_unit, ("quat", "vec3"), 1),
+    ("rotate/sandwich", "sandwich q (0, v) q^-1", rotation.rotate_sandwich, QV, 1),
+    ("rotate/sandwich+unit", "sandwich, q^-1 = q*", rotation.rotate_sandwich_unit, QV, 1),
+    ("rotate/rodrigues", "vector form / |q|^2", rotation.rotate_rodrigues, QV, 1),
+    ("rotate/rodrigues+unit", "vector form, |q| = 1", rotation.rotate_rodrigues_unit, QV, 1),
+    ("rotate/matrix", "R(q/|q|) v", rotation.rotate_matrix, QV, 1),
+    ("rotate/matrix+unit", "R(q) v, 1 - 2y^2 - 2z^2 form", rotation.rotate_matrix_unit, QV, 1),
     ("apply_matrix", "R v, R given", rotation.matrix_vector, ("mat33", "vec3"), 1),
-    (
-        "rotate_axis_angle",
-        "cos t v + sin t (n x v) + ...",
-        rotation.rotate_axis_angle,
-        ("vec3", "scalar", "vec3"),
-        None,
-    ),
+    ("rotate_axis_angle", "cos t v + sin t (n x v) + ...", rotation.rotate_axis_angle, AXIS_ANGLE, None),
 )
 #: building the operator once (the matrix form's setup)
 SETUP_FORMULAS = (
@@ -303,14 +254,13 @@ COMPOSITION_FORMULAS = (
 
 def table(formulas=ROTATION_FORMULAS + SETUP_FORMULAS + COMPOSITION_FORMULAS) -> list[dict]:
     """The counts of every formula, as JSON-ready rows."""
+
+    def counted(fn, kinds, **kw) -> dict:
+        return (c := count(fn, kinds, **kw))._asdict() | {"flops": c.flops}
+
     return [
-        {
-            "name": name,
-            "label": label,
-            "function": getattr(getattr(fn, "func", fn), "__qualname__", str(fn)),
-            "compiled": count(fn, kinds).to_dict(),
-            "zeros_folded": count(fn, kinds, fold_zeros=True).to_dict(),
-            "per_point_shared": None if point is None else count(fn, kinds, depends_on=point).to_dict(),
-        }
+        {"name": name, "label": label, "function": getattr(getattr(fn, "func", fn), "__qualname__", str(fn))}
+        | {"compiled": counted(fn, kinds), "zeros_folded": counted(fn, kinds, fold_zeros=True)}
+        | {"per_point_shared": None if point is None else counted(fn, kinds, depends_on=point)}
         for name, label, fn, kinds, point in formulas
     ]
