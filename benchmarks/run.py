@@ -1,15 +1,11 @@
-"""The measurement: plan the blocks, take the samples, assemble the result document (the JSON).
+"""The measurement: blocks of (suite, dtype, N), each holding every applicable case and (in the sweep) the
+copy floor of each traffic pattern among them, timed like the cases and interleaved with them.
 
-The work is a list of blocks, one per (suite, dtype, N), each holding entries: every applicable
-case, and (in the sweep) the floor of each traffic pattern among them, timed like the cases and
-interleaved with them. Samples are taken in ``Config.rounds`` passes over all blocks, so a burst
-of load on a shared machine lands in one pass of many cases, not in all samples of one. Each pass
-allocates a block's inputs afresh (one set on the CPU; on CUDA enough sets to exceed twice the
-L2), outside any timed region; the first pass calibrates every entry (warm-up, calls per sample,
-samples within its budget), later passes warm each entry up once so it meets its own working set.
-
-The document also carries what the report needs to be rendered from it alone, years later: the
-library constants (``constants``), the cases with their traffic, the FLOP counts and the targets.
+Samples are taken in ``Config.rounds`` passes over all blocks, so a burst of load on a shared machine
+lands in one pass of many cases, not in all samples of one. Each pass allocates a block's inputs afresh
+outside any timed region (one set on the CPU, enough on CUDA to exceed twice the L2); the first pass
+calibrates every entry, later ones warm each up once so it meets its own working set. The document also
+carries what the report needs to be rendered from it alone: constants, cases, FLOP counts, targets.
 """
 
 from __future__ import annotations
@@ -32,12 +28,11 @@ MMAP_THRESHOLD_BYTES = 32 << 20  # glibc's largest dynamic mmap threshold
 
 def plan(config: Config, selected: list[cases.Case]) -> list[tuple[str, str, int, list[cases.Case]]]:
     """(suite, dtype, N, cases) blocks in run order; the small-batch suite runs in the first dtype only."""
-    blocks = []
+    blocks, d0 = [], config.dtypes[0]
     for dtype in config.dtypes:
         for n in config.sizes:
             cs = [c for c in selected if c.sweep and n in sizes_for(config, c.tier) and dtype in (c.dtypes or [dtype])]
             blocks += [("sweep", dtype, n, cs)] if cs else []
-    d0 = config.dtypes[0]
     for n in config.latency_sizes:
         cs = [c for c in selected if c.latency and d0 in (c.dtypes or [d0])]
         blocks += [("latency", d0, n, cs)] if cs else []
@@ -58,27 +53,16 @@ def constants() -> dict:
 
 
 class _Entry:
-    def __init__(self, name, make, case=None, traffic=None):
-        self.name, self.make, self.case, self.traffic = name, make, case, traffic
+    """A case, or (``case`` None) the copy floor of ``traffic``, with its calibration and samples."""
+
+    def __init__(self, name, case=None, traffic=None):
+        self.name, self.case, self.traffic = name, case, traffic
         self.inner, self.per_call, self.count, self.samples, self.failed = 1, 0.0, 0, [], False
 
-
-def _entries(suite, n, dtype, selected, device):
-    keys = dict.fromkeys(c.traffic for c in selected if c.traffic) if suite == "sweep" else {}
-    floors = [
-        _Entry(
-            f"floor/{k}",
-            lambda sets, k=k: [cases.floor_callable(cases.traffic(k), n, dtype, device) for _ in sets],
-            traffic=k,
-        )
-        for k in keys
-    ]
-    return floors + [_Entry(c.name, lambda sets, c=c: [c.build(s) for s in sets], c, c.traffic) for c in selected]
-
-
-def _split(count: int, rounds: int) -> list[int]:
-    rounds = max(1, min(rounds, count))
-    return [count // rounds + (i < count % rounds) for i in range(rounds)]
+    def make(self, sets, device):
+        if self.case:
+            return [self.case.build(s) for s in sets]
+        return [cases.floor_callable(cases.traffic(self.traffic), s.n, s.dtype, device) for s in sets]
 
 
 class _NoBar:
@@ -91,26 +75,24 @@ def run(config: Config, progress: bool = True) -> dict:
     device = torch.device(config.device)
     if device.type == "cuda" and not torch.cuda.is_available():
         raise SystemExit("--device cuda: torch sees no CUDA device here")
-    started, start_snapshot = time.perf_counter(), machine.cpu_snapshot()
-    info = machine.describe(device)
+    started, start_snapshot, info = time.perf_counter(), machine.cpu_snapshot(), machine.describe(device)
     l2 = ((info["cuda"] or {}).get("l2_bytes") or 50 << 20) if device.type == "cuda" else None
     caches = [{"level": 2, "size_bytes": l2, "shared_by_cpus": None, "total_bytes": l2}] if l2 else info["caches"]
-    clock = timing.make_clock(device)
-    selected = cases.select(device.type, config.only)
-    blocks = []
+    clock, selected, blocks = timing.make_clock(device), cases.select(device.type, config.only), []
     for suite, dt, n, cs in plan(config, selected):
         itemsize = torch.finfo(getattr(torch, dt)).bits // 8
         smallest = min((cases.traffic(c.traffic)["working_set"] for c in cs if c.traffic), default=10) * n * itemsize
+        floors = dict.fromkeys(c.traffic for c in cs if c.traffic) if suite == "sweep" else {}
+        entries = [_Entry(f"floor/{k}", traffic=k) for k in floors] + [_Entry(c.name, c, c.traffic) for c in cs]
         b = {"suite": suite, "dtype": dt, "n": n, "itemsize": itemsize, "sets": cases.sets_needed(device, smallest, l2)}
-        b |= {"entries": _entries(suite, n, getattr(torch, dt), cs, device), "busy": 0.0, "wall": 0.0, "known": True}
-        blocks.append(b)
+        blocks.append(b | {"entries": entries, "busy": 0.0, "wall": 0.0, "known": True})
     if progress:
         from tqdm import tqdm
 
         bar = tqdm(total=sum(len(b["entries"]) for b in blocks) * config.rounds + 2, file=sys.stderr, unit="entry")
     else:
         bar = _NoBar()
-    skipped = []
+    skipped, floors, results = [], [], []
     try:
         for r in range(config.rounds):
             for b in blocks:
@@ -122,10 +104,8 @@ def run(config: Config, progress: bool = True) -> dict:
                 b["known"] &= load is not None
                 b["busy"] += (load or 0.0) * (after[2] - before[2])
                 b["wall"] += after[2] - before[2]
-        floors, results = [], []
         for b in blocks:
-            f, res = _rows(b, caches)
-            floors, results = floors + f, results + res
+            _rows(b, caches, floors, results)
         dtypes = [getattr(torch, d) for d in config.dtypes]
         bar.set_description_str("accuracy")
         acc_rows = accuracy.accuracy_table(selected, config.accuracy_n, dtypes, device)
@@ -136,34 +116,17 @@ def run(config: Config, progress: bool = True) -> dict:
         bar.close()
     info["load_average_end"] = list(os.getloadavg()) if hasattr(os, "getloadavg") else None
     info["other_cpu_load"] = machine.other_load(start_snapshot, machine.cpu_snapshot())
-    return {
-        "schema": "quatbatch-benchmark",
-        "schema_version": SCHEMA_VERSION,
-        "device": config.device,
-        "config": config.to_dict() | {"is_default": config.is_default},
-        "constants": constants(),
-        "machine": info,
-        "clock": clock.name,
-        "duration_s": time.perf_counter() - started,
-        "floors": floors,
-        "results": results,
-        "skipped": skipped,
-        "cases": [
-            {"name": c.name, "label": c.label, "group": c.group, "tier": c.tier, "traffic": c.traffic, "note": c.note}
-            for c in selected
-        ],
-        "flops": flops.table(),
-        "accuracy": {
-            "n": config.accuracy_n,
-            "reference": "numpy.longdouble",
-            "reference_eps": accuracy.extended_eps(),
-            "rows": acc_rows,
-        },
-        "drift": drift,
-        "codegen": machine.codegen_counts([c.name for c in selected]) if device.type == "cpu" else [],
-        "targets": targets.evaluate(results, config.sizes, config.latency_sizes, config.reference_n, device.type),
-        "endtoend": None,
-    }
+    doc = {"schema": "quatbatch-benchmark", "schema_version": SCHEMA_VERSION, "device": config.device}
+    doc |= {"config": config.to_dict() | {"is_default": config.is_default}, "constants": constants(), "machine": info}
+    doc |= {"clock": clock.name, "duration_s": time.perf_counter() - started, "floors": floors, "results": results}
+    keys = ("name", "label", "group", "tier", "traffic", "note")
+    doc |= {"skipped": skipped, "cases": [{k: getattr(c, k) for k in keys} for c in selected], "flops": flops.table()}
+    eps = accuracy.extended_eps()
+    doc["accuracy"] = {"n": config.accuracy_n, "reference": "numpy.longdouble", "reference_eps": eps, "rows": acc_rows}
+    doc["drift"] = drift
+    doc["codegen"] = machine.codegen_counts([c.name for c in selected]) if device.type == "cpu" else []
+    doc["targets"] = targets.evaluate(results, config.sizes, config.latency_sizes, config.reference_n, device.type)
+    return doc | {"endtoend": None}
 
 
 def _pass(config, clock, device, b, r, bar, skipped) -> None:
@@ -175,15 +138,16 @@ def _pass(config, clock, device, b, r, bar, skipped) -> None:
             continue
         bar.set_postfix_str(e.name, refresh=False)
         try:
-            fns = e.make(sets)
+            fns = e.make(sets, device)
             if r == 0:
                 e.inner, e.per_call = timing.calibrate(fns, clock, config.min_sample_s)
                 e.count = timing.sample_plan(e.per_call, e.inner, config.repeats, config.budget_s)
-            per_round = _split(e.count, config.rounds)
-            if r < len(per_round):
+            rounds = max(1, min(config.rounds, e.count))  # this pass's share of the samples
+            if r < rounds:
                 if r > 0 and e.per_call < _WARM_UP_UNDER_S:
                     timing.warm_up(fns, clock)
-                e.samples += timing.take_samples(fns, clock, e.inner, per_round[r], offset=r)
+                share = e.count // rounds + (r < e.count % rounds)
+                e.samples += timing.take_samples(fns, clock, e.inner, share, offset=r)
         except Exception as exc:  # an optional peer missing or broken: recorded, never hidden
             e.failed = True
             skipped.append({"case": e.name, "suite": b["suite"], "n": b["n"], "dtype": b["dtype"], "reason": repr(exc)})
@@ -192,37 +156,28 @@ def _pass(config, clock, device, b, r, bar, skipped) -> None:
         fns = None
 
 
-def _rows(b, caches) -> tuple[list[dict], list[dict]]:
+def _rows(b, caches, floors: list, results: list) -> None:
+    """A block's floor and result rows; each case's efficiency against the floor of its traffic."""
     n, k, load = b["n"], b["sets"], (b["busy"] / b["wall"] if b["known"] and b["wall"] > 0 else None)
-    floors, floor_s, results = [], {}, []
-    for e in b["entries"]:
-        if e.failed or not e.samples:
-            continue
-        stats = timing.summarize(e.samples, e.inner)
-        t = cases.traffic(e.traffic) if e.traffic else None
+    floor_s = {}
+    for e in (e for e in b["entries"] if not e.failed and e.samples):
+        stats, t = timing.summarize(e.samples, e.inner), e.traffic and cases.traffic(e.traffic)
         moved = cases.bytes_per_point(t, b["itemsize"]) if t else None
         ws = round(t["working_set"] * n * b["itemsize"]) * k if t else None
-        row = {
-            "n": n,
-            "dtype": b["dtype"],
-            "time_s": stats,
-            "bytes_per_point": moved,
-            "working_set_bytes": ws,
-        }
+        row = {"n": n, "dtype": b["dtype"], "time_s": stats, "bytes_per_point": moved, "working_set_bytes": ws}
         row |= {"cache_level": machine.cache_level_of(ws, caches) if t else None, "sets": k, "other_load": load}
         if e.case is None:
             floor_s[e.traffic] = stats["median"]
-            floors.append(
-                row | {"name": e.name, "traffic": e.traffic, "bandwidth_gbs": moved * n / stats["median"] / 1e9}
-            )
+            gbs = moved * n / stats["median"] / 1e9
+            floors.append(row | {"name": e.name, "traffic": e.traffic, "bandwidth_gbs": gbs})
         else:
             f = floor_s.get(e.traffic)
-            eff = f / stats["median"] if f and stats["median"] > 0 else None
             row |= {
                 "suite": b["suite"],
                 "case": e.name,
                 "group": e.case.group,
                 "ns_per_point": stats["median"] / n * 1e9,
             }
-            results.append(row | {"floor_s": f, "efficiency": eff})
-    return floors, results
+            results.append(
+                row | {"floor_s": f, "efficiency": f / stats["median"] if f and stats["median"] > 0 else None}
+            )
