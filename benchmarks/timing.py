@@ -1,13 +1,11 @@
 """Clocks and the sampling loop, shared by the CPU and CUDA paths.
 
-A sample runs a case ``inner`` times back to back (enough to last ``min_sample_s``: small batches
-take microseconds) and divides by ``inner``; with several input sets (CUDA, where one set would sit
-in L2) consecutive calls cycle through them. On the CPU every call is synchronous and
-``time.perf_counter`` around the loop is exact. On CUDA calls only enqueue work, so the loop is
-bracketed by ``torch.cuda.Event(enable_timing=True)`` records on the current stream (where
-quatbatch's Warp launches and torch's ops go) and the end event is synchronised before reading: no
-host timer is ever used around CUDA work. The report gives the median; quartiles go in the JSON.
-"""
+A sample runs a case ``inner`` times back to back (enough to last ``min_sample_s``) and divides by
+``inner``; with several input sets (CUDA, where one set would sit in L2) consecutive calls cycle through
+them. CPU calls are synchronous, so ``time.perf_counter`` around the loop is exact. CUDA calls only
+enqueue work, so the loop is bracketed by ``torch.cuda.Event`` records on the current stream (where
+quatbatch's Warp launches and torch's ops go) and the end event is waited for: no host timer ever
+brackets CUDA work."""
 
 from __future__ import annotations
 
@@ -50,24 +48,20 @@ class CudaClock:
 
 
 def make_clock(device: torch.device):
-    """The clock that can time work on ``device`` correctly."""
     return CudaClock(device) if device.type == "cuda" else CpuClock()
 
 
 def summarize(per_call, inner: int) -> dict:
     """Per-call seconds of one case at one size: median, min, quartiles, samples, calls per sample."""
     a = np.asarray(per_call, dtype=np.float64)
-    p25, med, p75 = np.percentile(a, [25, 50, 75])
-    return {"median": float(med), "min": float(a.min()), "p25": float(p25), "p75": float(p75)} | {
-        "samples": int(a.size),
-        "inner": int(inner),
-    }
+    p25, med, p75 = (float(x) for x in np.percentile(a, [25, 50, 75]))
+    return {"median": med, "min": float(a.min()), "p25": p25, "p75": p75, "samples": a.size, "inner": int(inner)}
 
 
 def _loop(fns, inner: int, offset: int):
     fn, k = fns[0], len(fns)
 
-    def loop():  # results dropped at once, as a caller's would be
+    def loop():  # results dropped at once, as a caller's would be; one set: no indexing in the loop
         if k == 1:
             for _ in range(inner):
                 fn()
