@@ -1,14 +1,7 @@
-"""The Warp kernels the benchmark needs itself (Warp kernels must live in a real file), generic over
-float32 / float64 with explicit overloads:
-
-* ``warp_quat_rotate``: the kernel a Warp user writes first, built-in ``wp.quat_rotate`` (xyzw, unit
-  quaternions assumed) once per point;
-* ``quaternion_chain`` / ``matrix_chain``: the drift experiment, one chain per thread composing one
-  small rotation ``steps`` times by the library's ``hamilton_product`` or Warp's 3x3 product,
-  optionally renormalising after every step, recording the product at each checkpoint;
-* ``rodrigues_*``: the library's ``rotate_rodrigues`` compiled three other ways, for the report's
-  code-generation table (the library's own kernel is ``quatbatch._rotation.library_kernel``).
-"""
+"""The Warp kernels the benchmark needs itself (Warp kernels must live in a real file), float32 and float64
+by explicit overloads: ``warp_quat_rotate`` (the kernel a Warp user writes first, xyzw unit quaternions),
+the drift experiment's chains (one per thread, the product recorded at each checkpoint), and the library's
+``rotate_rodrigues`` compiled three other ways for the code-generation table."""
 
 from typing import Any
 
@@ -23,18 +16,19 @@ VEC4 = {wp.float32: wp.types.vector(4, wp.float32), wp.float64: wp.types.vector(
 QUAT = {wp.float32: wp.quatf, wp.float64: wp.quatd}
 MAT33 = {wp.float32: wp.mat33f, wp.float64: wp.mat33d}
 BLOCK = 8  # points per thread of the blocked variant
+Array = wp.array(dtype=Any)
 
 
 @wp.kernel(enable_backward=False)
-def warp_quat_rotate(q: wp.array(dtype=Any), v: wp.array(dtype=Any), out: wp.array(dtype=Any)):
+def warp_quat_rotate(q: Array, v: Array, out: Array):
     i = wp.tid()
     out[i] = wp.quat_rotate(q[i], v[i])
 
 
 @wp.func
 def orthonormalize(m: Any):
-    """The nearest-by-Gram-Schmidt rotation to ``m``: normalise row 0, remove its component from
-    row 1 and normalise, row 2 = row 0 x row 1 (the renormalisation graphics engines use)."""
+    """Gram-Schmidt on the rows (the renormalisation graphics engines use): normalise row 0, remove its
+    component from row 1 and normalise, row 2 = row 0 x row 1."""
     r0 = wp.normalize(wp.vector(m[0, 0], m[0, 1], m[0, 2]))
     r1 = wp.vector(m[1, 0], m[1, 1], m[1, 2])
     r1 = wp.normalize(r1 - wp.dot(r0, r1) * r0)
@@ -43,17 +37,11 @@ def orthonormalize(m: Any):
 
 
 @wp.kernel(enable_backward=False)
-def quaternion_chain(
-    step: wp.array(dtype=Any),
-    steps_between: wp.array(dtype=int),
-    renormalize: int,
-    out: wp.array2d(dtype=Any),
-):
+def quaternion_chain(step: Array, steps_between: wp.array(dtype=int), renormalize: int, out: wp.array2d(dtype=Any)):
     """out[chain, k] = step^(checkpoint k) by repeated left products (q <- step q)."""
     c = wp.tid()
     dq = step[c]
-    one = type(dq[0])(1.0)
-    zero = type(dq[0])(0.0)
+    one, zero = type(dq[0])(1.0), type(dq[0])(0.0)
     q = wp.vector(one, zero, zero, zero)  # the identity, in the step's scalar type
     for k in range(steps_between.shape[0]):
         for _s in range(steps_between[k]):
@@ -64,17 +52,11 @@ def quaternion_chain(
 
 
 @wp.kernel(enable_backward=False)
-def matrix_chain(
-    step: wp.array(dtype=Any),
-    steps_between: wp.array(dtype=int),
-    renormalize: int,
-    out: wp.array2d(dtype=Any),
-):
+def matrix_chain(step: Array, steps_between: wp.array(dtype=int), renormalize: int, out: wp.array2d(dtype=Any)):
     """out[chain, k] = step^(checkpoint k) by repeated left matrix products (R <- step R)."""
     c = wp.tid()
     dr = step[c]
-    one = type(dr[0, 0])(1.0)
-    zero = type(dr[0, 0])(0.0)
+    one, zero = type(dr[0, 0])(1.0), type(dr[0, 0])(0.0)
     r = wp.matrix(one, zero, zero, zero, one, zero, zero, zero, one, shape=(3, 3))
     for k in range(steps_between.shape[0]):
         for _s in range(steps_between[k]):
@@ -84,23 +66,24 @@ def matrix_chain(
         out[c, k] = r
 
 
-@wp.kernel(enable_backward=False, module="unique")  # own module: its own object file to inspect
-def rodrigues_vec_typed(q: wp.array(dtype=Any), v: wp.array(dtype=Any), out: wp.array(dtype=Any)):
+# the code-generation variants, each in its own module so that it has its own object file to inspect
+@wp.kernel(enable_backward=False, module="unique")
+def rodrigues_vec_typed(q: Array, v: Array, out: Array):
     """One point per thread on vec4 / vec3 arrays: the first kernel a Warp user writes."""
     i = wp.tid()
     out[i] = rotate_rodrigues(q[i], v[i])
 
 
-@wp.kernel(enable_backward=False, module="unique")  # own module: its own object file to inspect
-def rodrigues_start_offset(q: wp.array(dtype=Any), v: wp.array(dtype=Any), out: wp.array(dtype=Any), start: int):
+@wp.kernel(enable_backward=False, module="unique")
+def rodrigues_start_offset(q: Array, v: Array, out: Array, start: int):
     """The library's flat kernel with its index offset at run time (``start + wp.tid()``), as CPU
     threads would use it without slicing: this is what stops LLVM's loop vectoriser."""
     p = start + wp.tid()
     store_vec3(out, 3 * p, rotate_rodrigues(load_quat(q, 4 * p), load_vec3(v, 3 * p)))
 
 
-@wp.kernel(enable_backward=False, module="unique")  # own module: its own object file to inspect
-def rodrigues_blocked(q: wp.array(dtype=Any), v: wp.array(dtype=Any), out: wp.array(dtype=Any)):
+@wp.kernel(enable_backward=False, module="unique")
+def rodrigues_blocked(q: Array, v: Array, out: Array):
     """BLOCK consecutive points per thread over flat arrays, unrolled with wp.static (for SLP)."""
     t = wp.tid()
     for j in range(wp.static(BLOCK)):
