@@ -12,10 +12,9 @@ REPORT_PREFIX = {"cpu": "cpu", "cuda": "gpu"}  # one report name per device, ins
 
 @dataclass(frozen=True)
 class Config:
-    """Everything that decides what a run measures. ``repeats`` samples per case and size (fewer
-    where they would exceed ``budget_s``), taken in ``rounds`` round-robin passes over all cases, each
-    lasting at least ``min_sample_s``; ``"slow"``-tier cases run up to ``slow_max_n`` and at
-    ``reference_n``, where the speed targets are stated; ``only``: glob patterns of case names."""
+    """What a run measures: ``repeats`` samples per case and size (fewer where they would exceed
+    ``budget_s``) in ``rounds`` round-robin passes, each at least ``min_sample_s``; ``"slow"``-tier cases
+    run up to ``slow_max_n`` and at ``reference_n``, where the targets are stated; ``only``: name globs."""
 
     device: str = "cpu"
     # one size a decade (plus the reference 4e6) keeps the default run to a few minutes on two cores
@@ -58,9 +57,8 @@ def defaults(device: str = "cpu", quick: bool = False) -> Config:
         # N up to 1e8, targets at 3.2e7; many short samples (events are precise); slow peers up to
         # 1e7 so a 1e8 float64 run with every peer's temporaries stays well inside 80 GB
         sizes = (10_000, 100_000, 1_000_000, 4_000_000, 10_000_000, 32_000_000, 100_000_000)
-        base = Config(
-            "cuda", sizes, reference_n=32_000_000, repeats=25, min_sample_s=0.002, budget_s=1.5, slow_max_n=10_000_000
-        )
+        cuda = {"reference_n": 32_000_000, "repeats": 25, "min_sample_s": 0.002, "budget_s": 1.5, "slow_max_n": 10**7}
+        base = Config("cuda", sizes, **cuda)
     if quick:
         base = replace(base, sizes=(1_000, 10_000), latency_sizes=(64,), repeats=3, rounds=1, min_sample_s=0.0005,
                        budget_s=0.1, slow_max_n=10_000, accuracy_n=1_000, drift_steps=1_000, drift_chains=2,
@@ -68,26 +66,16 @@ def defaults(device: str = "cpu", quick: bool = False) -> Config:
     return base
 
 
-_SIZE = re.compile(r"^\s*(\d+(?:\.\d*)?(?:[eE]\d+)?)\s*$")
-
-
 def parse_sizes(text: str) -> tuple[int, ...]:
-    """``"1e3,1e4,4e6"`` -> ``(1000, 10000, 4000000)``: positive integers, sorted, unique.
-
-    Raises:
-        ValueError: on an empty list, a non-number, a non-integer or a non-positive size.
-    """
-    parts = [p.strip() for p in text.replace("_", "").split(",") if p.strip()]
-    if not parts:
+    """``"1e3,1e4,4e6"`` -> ``(1000, 10000, 4000000)``: positive integers, sorted, unique; ValueError else."""
+    if not (parts := [p.strip() for p in text.replace("_", "").split(",") if p.strip()]):
         raise ValueError(f"Expected `--sizes` to list sizes like 1e3,1e4, got {text!r}.")
-    sizes = set()
     for p in parts:
-        if not (m := _SIZE.match(p)):
+        if not re.fullmatch(r"\d+(?:\.\d*)?(?:[eE]\d+)?", p):
             raise ValueError(f"Expected `--sizes` entries to be numbers like 1e3 or 4000000, got {p!r}.")
-        if (value := float(m.group(1))) != int(value) or value < 1:
+        if float(p) != int(float(p)) or float(p) < 1:
             raise ValueError(f"Expected `--sizes` entries to be positive integers, got {p!r}.")
-        sizes.add(int(value))
-    return tuple(sorted(sizes))
+    return tuple(sorted({int(float(p)) for p in parts}))
 
 
 def sizes_for(config: Config, tier: str) -> tuple[int, ...]:
