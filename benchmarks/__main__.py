@@ -15,6 +15,7 @@ import argparse
 import dataclasses
 import json
 import sys
+import tempfile
 from pathlib import Path
 
 from .config import defaults, parse_sizes
@@ -44,55 +45,41 @@ def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     from . import cases, report
 
-    def error(message: str) -> int:
-        print(f"error: {message}", file=sys.stderr)
-        return 2
-
     if args.list:
         for c in cases.select(args.device):
             print(f"{c.name:32s} {c.group:12s} {c.tier:5s} {c.label}")
         return 0
     if args.render:
-        for path in report.write(
-            json.loads(args.render.read_text()), args.out or args.render.parent, not args.no_plots
-        ):
-            print(path)
+        doc, out = json.loads(args.render.read_text()), args.out or args.render.parent
+        print(*report.write(doc, out, not args.no_plots), sep="\n")
         return 0
     changes = {"dtypes": (args.dtype,)} if args.dtype != "both" else {}
     changes |= {"out": args.out} if args.out else {}
-    if args.sizes:
-        try:
-            changes["sizes"] = parse_sizes(args.sizes)
-        except ValueError as exc:
-            return error(str(exc))
-    if args.repeats is not None:
-        if args.repeats < 1:
-            return error("--repeats must be at least 1")
-        changes["repeats"] = args.repeats
-    if args.only:
-        changes["only"] = tuple(p.strip() for p in args.only.split(",") if p.strip())
-        if not cases.select(args.device, changes["only"]):
-            return error(f"--only {args.only!r} matches no case (see --list)")
+    changes |= {"repeats": args.repeats} if args.repeats is not None else {}
+    changes |= {"only": tuple(p.strip() for p in args.only.split(",") if p.strip())} if args.only else {}
+    try:
+        changes |= {"sizes": parse_sizes(args.sizes)} if args.sizes else {}
+        if changes.get("repeats", 1) < 1:
+            raise ValueError("--repeats must be at least 1")
+        if args.only and not cases.select(args.device, changes["only"]):
+            raise ValueError(f"--only {args.only!r} matches no case (see --list)")
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     config = dataclasses.replace(defaults(args.device, args.quick), **changes)
 
     from .run import run
 
     doc = run(config, progress=not args.no_progress)
     if args.endtoend > 0:
-        import tempfile
-
         from . import endtoend
 
         with tempfile.TemporaryDirectory() as tmp:
             doc["endtoend"] = endtoend.measure(args.endtoend, Path(tmp))
-    for path in report.write(doc, config.out, make_plots=not args.no_plots):
-        print(path)
-    failed = [r["id"] for r in doc["targets"]["rows"] if r["passed"] is False]
-    print(
-        f"done in {doc['duration_s']:.0f} s; targets failed: {', '.join(failed) or 'none'}"
-        + ("" if doc["targets"]["at_reference"] else " (indicative: not at the reference size)"),
-        file=sys.stderr,
-    )
+    print(*report.write(doc, config.out, make_plots=not args.no_plots), sep="\n")
+    failed = ", ".join(r["id"] for r in doc["targets"]["rows"] if r["passed"] is False) or "none"
+    indicative = "" if doc["targets"]["at_reference"] else " (indicative: not at the reference size)"
+    print(f"done in {doc['duration_s']:.0f} s; targets failed: {failed}{indicative}", file=sys.stderr)
     return 0
 
 
