@@ -45,8 +45,8 @@ _TYPES = {"s": (str,), "i": (int,), "f": (int, float), "b": (bool,), "l": (list,
 
 
 def validate(doc, kind: str = "DOC", path: str = "$") -> None:
-    """Check ``doc`` against ``SPECS[kind]``: every key present with its type, no other key.
-    Raises ``ValueError`` naming the first offending path."""
+    """Check ``doc`` against ``SPECS[kind]``: every key present with its type, no other key (else a
+    ``ValueError`` naming the first offending path)."""
     if not isinstance(doc, dict):
         raise ValueError(f"{path}: expected an object, got {type(doc).__name__}")
     spec = dict(item.split(":") for item in SPECS[kind].split())
@@ -70,10 +70,8 @@ def validate(doc, kind: str = "DOC", path: str = "$") -> None:
 
 def finite(doc):
     """A copy of ``doc`` with non-finite floats replaced by None (JSON has no NaN)."""
-    if isinstance(doc, dict):
-        return {k: finite(v) for k, v in doc.items()}
-    if isinstance(doc, (list, tuple)):
-        return [finite(v) for v in doc]
+    if isinstance(doc, (dict, list, tuple)):
+        return {k: finite(v) for k, v in doc.items()} if isinstance(doc, dict) else [finite(v) for v in doc]
     return None if isinstance(doc, float) and not math.isfinite(doc) else doc
 
 
@@ -83,10 +81,8 @@ def write(doc: dict, out: Path, make_plots: bool = True) -> list[Path]:
     from . import render
 
     text = json.dumps(finite(doc), indent=1, allow_nan=False) + "\n"
-    doc = json.loads(text)
-    validate(doc)
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    validate(doc := json.loads(text))
+    (out := Path(out)).mkdir(parents=True, exist_ok=True)
     prefix = REPORT_PREFIX[doc["device"]]
     written = [out / f"{prefix}-results.json"]
     written[0].write_text(text)
