@@ -219,20 +219,25 @@ class Doc:
     def bytes(self, traffic: str, dtype: str = "float32") -> int:
         return round(sum(map(sum, self.k["traffic"][traffic]["passes"])) * self.k["itemsize"][dtype])
 
+    def floor_ns(self, traffic, n, dtype):
+        f = self.floors.get((traffic, n, dtype))
+        return f and f["time_s"]["median"] / n * 1e9
+
     def fastest_form(self, n, dtype):
         return min(filter(None, (self.time(f"rotate/{m}", n, dtype) for m in self.k["methods"])), default=None)
 
 
 def _traffic(d: Doc) -> str:
-    out, size = [], d.k["itemsize"]["float32"]
+    def side(s: str, scale: float) -> str:  # "q4v3" -> "q 16 B + v 12 B"
+        return " + ".join(
+            f"{a} {int(k) * d.k['itemsize']['float32'] * scale:g} B" for a, k in re.findall(r"([A-Za-z]+)(\d+)", s)
+        )
+
+    out = []
     for key, t in d.k["traffic"].items():
-        passes = []
-        for p in t["spec"].split(";"):
-            r, w = (
-                " + ".join(f"{a} {int(k) * size * t['scale']:g} B" for a, k in re.findall(r"([A-Za-z]+)(\d+)", s))
-                for s in p.split(">")
-            )
-            passes.append(f"{r} read, {w} written")
+        passes = (
+            "{} read, {} written".format(*(side(s, t["scale"]) for s in p.split(">"))) for p in t["spec"].split(";")
+        )
         out.append(f"{key.replace('_', ' ')}: {'; then '.join(passes)} ({d.bytes(key)} B)")
     return "; ".join(out)
 
@@ -250,11 +255,8 @@ def _targets(d: Doc) -> str:
 
 def _machine(d: Doc) -> dict:
     m, card = d.doc["machine"], ""
-    caches = [
-        f"L{c['level']} {b_label(c['size_bytes'])}"
-        + (f" x{c['total_bytes'] // c['size_bytes']}" if c["total_bytes"] != c["size_bytes"] else "")
-        for c in m["caches"]
-    ]
+    times = lambda c: f" x{c['total_bytes'] // c['size_bytes']}" if c["total_bytes"] != c["size_bytes"] else ""  # noqa: E731
+    caches = [f"L{c['level']} {b_label(c['size_bytes'])}{times(c)}" for c in m["caches"]]
     if c := m["cuda"]:
         card = f"- Card: **{c['name']}** (compute {c['capability']}, {b_label(c['memory_bytes'])}, L2 {b_label(c['l2_bytes'])}, "
         card += f"{c['multiprocessors']} SMs, CUDA {c['cuda_runtime']})\n"
@@ -316,7 +318,7 @@ def _sweep(d: Doc) -> str:
             if not (f := d.floors.get(("forward", n, dt))):
                 return ""
             if c == "floor":
-                return num(f["time_s"]["median"] / n * 1e9, 3)
+                return num(d.floor_ns("forward", n, dt), 3)
             return "" if f["other_load"] is None else num(f["other_load"])
 
         def eff(c, n, dt=dt):
@@ -487,10 +489,10 @@ def markdown(doc: dict, plots: list[str]) -> str:
     cpus, busy, at_ref = m["usable_cpus"] or 1, m["other_cpu_load"], doc["targets"]["at_reference"]
     flags = ["`--quick`"] * cfg["quick"] + ["sizes " + ", ".join(n_label(n) for n in d.sizes)]
     flags += ["`--only " + ",".join(cfg["only"]) + "`"] if cfg["only"] else []
-    partial = (
-        "evaluated at the reference size but with fewer samples."
+    at = (
+        "the reference size but with fewer samples"
         if at_ref
-        else f"evaluated at N = {n_label(d.n)}, not {n_label(cfg['reference_n'])}."
+        else f"N = {n_label(d.n)}, not {n_label(cfg['reference_n'])}"
     )
     setup, compose = _compose(d)
     accuracy, drift = _accuracy(d)
@@ -500,7 +502,7 @@ def markdown(doc: dict, plots: list[str]) -> str:
         "kind": "the complete default run" if cfg["is_default"] else f"**a partial run** ({'; '.join(flags)})",
         "commit": (m["git"]["commit"] or "unknown")[:12] + (" (uncommitted changes)" if m["git"]["dirty"] else ""),
         "busy": BUSY.format(busy, cpus) if busy is not None and busy > 0.25 * cpus else "",
-        "partial": "" if cfg["is_default"] else f"Sizes or repeats differ from the default: the figures below are indicative, and the targets are {partial}\n\n",
+        "partial": "" if cfg["is_default"] else f"Sizes or repeats differ from the default: the figures below are indicative, and the targets are evaluated at {at}.\n\n",
         "where": f"N = {n_label(d.n)}, float32" + ("" if at_ref else " (indicative: not the reference size)"),
         "targets": _targets(d), "traffic": _traffic(d), "sample_ms": cfg["min_sample_s"] * 1e3,
         "sets": " On the card, consecutive calls cycle through several input sets so that together they exceed twice the L2." * (doc["device"] == "cuda"),
@@ -522,6 +524,7 @@ PANELS = (  # title, case groups, floor traffic
     ("one shared quaternion", ("shared", "shared-peer"), "shared"),
     ("forward + backward", ("grad", "grad-peer"), "forward_backward"),
 )
+DOTTED = {"color": "black", "linestyle": ":"}  # the floor in every plot
 LIBRARY = {"form", "out", "shared", "grad", "threads", "half", "graph"}
 
 
@@ -553,37 +556,29 @@ def plots(doc: dict, out: Path, prefix: str) -> list[Path]:
     for key in ("time_per_point", "efficiency"):
         eff, size = key == "efficiency", (7 * len(d.dtypes) + 2.6, 4.6 * len(panels))
         fig, axes = plt.subplots(len(panels), len(d.dtypes), figsize=size, squeeze=False, constrained_layout=True)
-        for (row, (title, groups, floor)), (col, dt) in (
-            (p, c) for p in enumerate(panels) for c in enumerate(d.dtypes)
-        ):
-            ax, lowest = axes[row][col], 1.0
-            for i, c in enumerate(c for c in d.names["sweep"] if d.case[c]["group"] in groups):
-                rows = [(n, d.row(c, n, dt)) for n in d.sizes]
-                if pts := [
-                    (n, y) for n, r in rows if r and (y := r["efficiency" if eff else "ns_per_point"]) is not None
-                ]:
-                    lib = d.case[c]["group"] in LIBRARY
-                    style = dict(
-                        linestyle="-" if lib else "--", marker="o" if lib else "s", linewidth=1.6 if lib else 1.2
-                    )
-                    ax.plot(*zip(*pts), label=c, color=colors[i % len(colors)], markersize=3.5, **style)
-                    lowest = min(lowest, *(y for _, y in pts))
-            if not eff:
-                if fl := [(n, f["time_s"]["median"] / n * 1e9) for n in d.sizes if (f := d.floors.get((floor, n, dt)))]:
-                    ax.plot(
-                        *zip(*fl), color="black", linestyle=":", linewidth=2.0, label="floor (copy of the same bytes)"
-                    )
-                ax.set_ylabel("time per point (ns)")
-            else:
-                ax.axhline(1.0, color="black", linestyle=":", linewidth=1.5, label="floor (= 1)")
-                if row == 0 and aim:
-                    ax.axhline(aim[0], color="gray", linestyle="-.", linewidth=1.0, label=aim[1])
-                ax.set_ylim(max(lowest / 1.5, 1e-4), 1.6)
-                ax.set_ylabel("efficiency (floor / time, log scale)")
-            ax.set(xscale="log", yscale="log", xlabel="N (points)", title=f"{title}, {dt}")
-            ax.grid(True, which="both", alpha=0.3)
-            if col == len(d.dtypes) - 1 and ax.get_legend_handles_labels()[0]:  # outside the last panel
-                ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
+        for row, (title, groups, floor) in enumerate(panels):
+            for col, dt in enumerate(d.dtypes):
+                ax, lowest = axes[row][col], 1.0
+                for i, c in enumerate(c for c in d.names["sweep"] if d.case[c]["group"] in groups):
+                    ys = [(n, r[key if eff else "ns_per_point"]) for n in d.sizes if (r := d.row(c, n, dt))]
+                    if pts := [(n, y) for n, y in ys if y is not None]:
+                        lib = d.case[c]["group"] in LIBRARY
+                        style = {"linestyle": "-" if lib else "--", "marker": "o" if lib else "s"}
+                        style |= {"linewidth": 1.6 if lib else 1.2, "color": colors[i % len(colors)]}
+                        ax.plot(*zip(*pts), label=c, markersize=3.5, **style)
+                        lowest = min(lowest, *(y for _, y in pts))
+                if eff:
+                    ax.axhline(1.0, **DOTTED, linewidth=1.5, label="floor (= 1)")
+                    if row == 0 and aim:
+                        ax.axhline(aim[0], color="gray", linestyle="-.", linewidth=1.0, label=aim[1])
+                    ax.set_ylim(max(lowest / 1.5, 1e-4), 1.6)
+                elif fl := [(n, y) for n in d.sizes if (y := d.floor_ns(floor, n, dt))]:
+                    ax.plot(*zip(*fl), **DOTTED, linewidth=2.0, label="floor (copy of the same bytes)")
+                ylabel = "efficiency (floor / time, log scale)" if eff else "time per point (ns)"
+                ax.set(xscale="log", yscale="log", xlabel="N (points)", ylabel=ylabel, title=f"{title}, {dt}")
+                ax.grid(True, which="both", alpha=0.3)
+                if col == len(d.dtypes) - 1 and ax.get_legend_handles_labels()[0]:  # outside the last panel
+                    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
         what = key.replace("_", " ")
         fig.suptitle(f"quatbatch {'GPU' if doc['device'] == 'cuda' else 'CPU'} benchmark: {what} against N ({where})")
         save(fig, key)
@@ -601,8 +596,8 @@ def plots(doc: dict, out: Path, prefix: str) -> list[Path]:
         for yi, r in zip(y, rows):
             eff = f"  (eff {r['efficiency']:.2f})" if r["efficiency"] is not None else ""
             ax.text(r["ns_per_point"] * 1.05, yi, f"{r['ns_per_point']:.3g} ns{eff}", va="center", fontsize=7)
-        if f := d.floors.get(("forward", d.n, dt)):
-            ax.axvline(f["time_s"]["median"] / d.n * 1e9, color="black", linestyle=":", label="forward floor (copy)")
+        if x := d.floor_ns("forward", d.n, dt):
+            ax.axvline(x, **DOTTED, label="forward floor (copy)")
             ax.legend(fontsize=8, loc="lower right")
         ax.set(xscale="log", xlabel="time per point (ns, log scale)", title=f"N = {d.n:,}, {dt}")
         ax.set_xlim(right=max(r["ns_per_point"] for r in rows) * 6)
