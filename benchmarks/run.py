@@ -15,6 +15,7 @@ import sys
 import time
 
 import torch
+from tqdm import tqdm
 
 import quatbatch as qb
 
@@ -65,11 +66,6 @@ class _Entry:
         return [cases.floor_callable(cases.traffic(self.traffic), s.n, s.dtype, device) for s in sets]
 
 
-class _NoBar:
-    def __getattr__(self, _):
-        return lambda *a, **k: None
-
-
 def run(config: Config, progress: bool = True) -> dict:
     """Measure everything ``config`` asks for; return the result document (schema in ``report.py``)."""
     device = torch.device(config.device)
@@ -86,12 +82,8 @@ def run(config: Config, progress: bool = True) -> dict:
         entries = [_Entry(f"floor/{k}", traffic=k) for k in floors] + [_Entry(c.name, c, c.traffic) for c in cs]
         b = {"suite": suite, "dtype": dt, "n": n, "itemsize": itemsize, "sets": cases.sets_needed(device, smallest, l2)}
         blocks.append(b | {"entries": entries, "busy": 0.0, "wall": 0.0, "known": True})
-    if progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=sum(len(b["entries"]) for b in blocks) * config.rounds + 2, file=sys.stderr, unit="entry")
-    else:
-        bar = _NoBar()
+    total = sum(len(b["entries"]) for b in blocks) * config.rounds + 2
+    bar = tqdm(total=total, file=sys.stderr, unit="entry", disable=not progress)
     skipped, floors, results = [], [], []
     try:
         for r in range(config.rounds):
