@@ -362,11 +362,9 @@ def _codegen(d: Doc) -> str:
 
 
 def _latency(d: Doc) -> str:
-    sizes, dt = d.cfg["latency_sizes"], d.dtypes[0]
-    if not d.names["latency"]:
-        return "(not measured)"
+    sizes, dt, names = d.cfg["latency_sizes"], d.dtypes[0], d.names["latency"]
     cell = lambda c, n: t_label(d.time(c, n, dt, "latency"))  # noqa: E731
-    return grid(["case"] + [f"N = {n}" for n in sizes], d.names["latency"], sizes, cell)
+    return grid(["case"] + [f"N = {n}" for n in sizes], names, sizes, cell) if names else "(not measured)"
 
 
 def _counts(r: dict, *keys) -> list[str]:
