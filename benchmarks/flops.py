@@ -14,7 +14,7 @@ from __future__ import annotations
 import types
 from collections import namedtuple
 
-from quatbatch.kernels import quaternion, rotation
+from quatbatch.kernels import pose, quaternion, rotation
 
 from . import warp_kernels
 
@@ -205,7 +205,10 @@ def count(fn, kinds: tuple[str, ...], *, fold_zeros: bool = False, depends_on: i
         args = []
         for i, k in enumerate(kinds):
             s = [Scalar(node=g.node("leaf", (), (i, c), dep=1 << i)) for c in range(_SIZE[k])]
-            args.append(s[0] if k == "scalar" else Mat([s[0:3], s[3:6], s[6:9]]) if k == "mat33" else Vec(s))
+            side = {"mat33": 3, "mat44": 4}.get(k)
+            args.append(
+                s[0] if k == "scalar" else Mat(s[i : i + side] for i in range(0, len(s), side)) if side else Vec(s)
+            )
         outs = _outputs((_rebind(fn) if isinstance(fn, _WARP_FUNCTION) else fn)(*args))
     finally:
         _GRAPH.pop()
@@ -222,7 +225,7 @@ def count(fn, kinds: tuple[str, ...], *, fold_zeros: bool = False, depends_on: i
     return OpCount(**totals)
 
 
-_SIZE = {"scalar": 1, "vec3": 3, "quat": 4, "mat33": 9}
+_SIZE = {"scalar": 1, "vec3": 3, "quat": 4, "vec8": 8, "mat33": 9, "mat44": 16}
 QV, AXIS_ANGLE = ("quat", "vec3"), ("vec3", "scalar", "vec3")  # argument kinds
 #: (name: its case or a short key, label, the @wp.func counted, argument kinds, the point argument or None)
 ROTATION_FORMULAS = (
@@ -249,7 +252,22 @@ COMPOSITION_FORMULAS = (
 )
 
 
-def table(formulas=ROTATION_FORMULAS + SETUP_FORMULAS + COMPOSITION_FORMULAS) -> list[dict]:
+#: rigid transforms per point: R(q) v + t in each form (the kernels' point_transform adds t to the rotation), the
+#: homogeneous product M [v; 1] with M given (pose.apply_homogeneous's formula, its last row checked apart), the
+#: dual quaternion's map
+POSE_FORMULAS = (
+    *((f"poses/transform-{m}", f"R(q) v + t, {m} form", lambda q, t, v, f=f: _rebind(f)(q, v) + t,
+       ("quat", "vec3", "vec3"), 2)
+      for m, f in (("sandwich", rotation.rotate_sandwich), ("rodrigues", rotation.rotate_rodrigues),
+                   ("matrix", rotation.rotate_matrix))),
+    ("poses/apply_homogeneous", "M [v; 1], M given", lambda m, v: Vec((m @ Vec((*v, Scalar(1.0))))[:3]),
+     ("mat44", "vec3"), 1),
+    ("poses/dual_quaternion_transform", "R(r) v + 2 vec(d r^-1)", lambda dq, v: _rebind(rotation.rotate_rodrigues)(
+        Vec(dq[:4]), v) + _rebind(pose.dual_translation)(Vec(dq[:4]), Vec(dq[4:])), ("vec8", "vec3"), 1),
+)  # fmt: skip
+
+
+def table(formulas=ROTATION_FORMULAS + SETUP_FORMULAS + COMPOSITION_FORMULAS + POSE_FORMULAS) -> list[dict]:
     """The counts of every formula, as JSON-ready rows."""
 
     def counted(fn, kinds, **kw) -> dict:

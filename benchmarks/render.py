@@ -230,7 +230,7 @@ class Doc:
 def _traffic(d: Doc) -> str:
     def side(s: str, scale: float) -> str:  # "q4v3" -> "q 16 B + v 12 B"
         return " + ".join(
-            f"{a} {int(k) * d.k['itemsize']['float32'] * scale:g} B" for a, k in re.findall(r"([A-Za-z]+)(\d+)", s)
+            f"{a} {float(k) * d.k['itemsize']['float32'] * scale:g} B" for a, k in re.findall(r"([A-Za-z]+)([\d.]+)", s)
         )
 
     out = []
@@ -442,7 +442,27 @@ def _verdict(d: Doc) -> str:
             f"quaternion-only part hoisted; the kernel recomputes it per point), for the same {d.bytes('shared')} B "
             f"per point. Measured at N = {n_label(n)} float32: {times} per point{end}"
         )
-    return "\n".join(lines)
+    return "\n".join(lines + _pose_verdict(d))
+
+
+def _pose_verdict(d: Doc) -> list[str]:
+    """The note's claim for rigid transforms: R(q) v + t in the three forms against the 4x4 product."""
+    n, default = d.n, d.k["default_method"]
+    cases = {f"poses/transform-{m}": f"poses/transform{'' if m == default else '-' + m}+out" for m in d.k["methods"]}
+    cases |= {k: k + "+out" for k in ("poses/apply_homogeneous", "poses/dual_quaternion_transform")}
+    if not all(k in d.flops for k in cases) or not all(d.time(c, n) for c in cases.values()):
+        return []
+    t = {k: d.time(c, n) for k, c in cases.items()}
+    order = ", ".join(f"`{cases[k]}` {num(t[k] / n * 1e9, 3)} ns" for k in sorted(t, key=t.get))
+    counts = ", ".join(f"{k.split('/')[1]} {d.flops[k]['compiled']['flops']}" for k in cases)
+    best, peer = min(t, key=t.get), d.time("poses-peer/transform-4x4-pytorch3d-style", n)
+    verdict = "agrees with the note" if best == "poses/apply_homogeneous" else "disagrees with the note"
+    return [
+        f"**Rigid transforms.** Flops per point: {counts}; bytes per point {d.bytes('pose')} from (q, t), "
+        f"{d.bytes('homogeneous')} with the 4x4 M given, {d.bytes('dual')} from a dual quaternion. Into out= at "
+        f"N = {n_label(n)} float32: {order} per point. The measurement **{verdict}** here: the fastest is "
+        f"`{cases[best]}` (the plain-torch 4x4 product takes {num(peer and peer / n * 1e9, 3)} ns)."
+    ]
 
 
 def _accuracy(d: Doc) -> tuple[str, str]:
@@ -544,7 +564,7 @@ def plots(doc: dict, out: Path, prefix: str) -> list[Path]:
     d, paths, aim = Doc(doc), [], target_line(doc)
     colors = [plt.get_cmap("tab10")(i) for i in range(10)] + [plt.get_cmap("Dark2")(i) for i in range(8)]
     where = doc["machine"]["cuda"]["name"] if doc["machine"]["cuda"] else doc["machine"]["cpu_model"]
-    panels = [p for p in PANELS if any(d.case[c]["group"] in p[1] for c in d.names["sweep"])]
+    panels = [p for p in PANELS if any(d.case[c]["group"] in p[1] for c in d.names["sweep"])] or PANELS[:1]
 
     def save(fig, name):
         paths.append(out / f"{prefix}-{name}.png")
