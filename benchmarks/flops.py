@@ -1,104 +1,64 @@
 """Arithmetic per rotated vector and per composition, counted from the library's own formulas.
 
-Nothing here re-types a formula. Each count comes from running the Python body of a ``@wp.func``
-in ``quatbatch.kernels`` (``rotation.rotate_rodrigues``, ``quaternion.hamilton_product``, ...) on
-counting symbols: the function's ``wp`` is swapped for a small stand-in whose ``vector``,
-``matrix``, ``dot``, ``cross``, ``@`` ... build an expression graph, and the ``@wp.func``\\ s it
-calls are swapped the same way. The stand-in follows Warp's native definitions (``dot`` is
-``a0 b0 + a1 b1 + a2 b2``; ``cross`` 6 multiplies and 3 subtractions; ``vec / s`` one division
-per component; matrix products the naive sum of products).
-
-The graph is counted the way the compiled code executes it (Warp compiles CPU kernels without
-fast-math, so no algebra is changed):
-
-* common subexpressions are shared (an identical product is computed once; a*b is b*a), and
-  results that are never used are dropped, as any optimising compiler does;
-* ``compiled`` keeps multiplications by the constant 0 of the sandwich's pure quaternion
-  ``(0, v)``: IEEE arithmetic forbids folding ``0 * x`` (x may be inf or NaN), so they run;
-* ``zeros_folded`` folds them (what a hand-specialised sandwich would do);
-* ``per_point_shared`` counts only the operations that depend on the point: the work left per
-  point when one quaternion is shared by all points and its own part is computed once.
-
-Multiply-adds: with ``fuse_fp`` (Warp's default) the compiler may fuse a multiply and a
-dependent add into one FMA; the counts here are the separate multiplies and adds before fusion.
-
-Hand counts of the same formulas are in ``HAND_COUNTS`` (derivations beside each) and the tests
-check that the counter reproduces them.
+Nothing re-types a formula: the Python body of each ``@wp.func`` runs with ``wp`` (and every ``@wp.func``
+it calls) swapped for a stand-in that builds an expression graph after Warp's native definitions (``dot``
+a0 b0 + a1 b1 + a2 b2, ``cross`` 6 mul 3 sub, ``vec / s`` one division per component). The graph is
+counted as the compiled code runs it (Warp builds CPU kernels without fast-math): common subexpressions
+once, dead results dropped, both sides of a select and every comparison kept. ``zeros_folded`` folds the
+multiplications by the 0 of ``(0, v)`` that IEEE keeps; ``per_point_shared`` counts only what depends on
+the point. Multiplies and adds are counted before FMA fusion; the tests check a few counts made by hand.
 """
 
 from __future__ import annotations
 
-import itertools
 import types
-from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from collections import namedtuple
 
-from quatbatch.kernels import quaternion, rotation
+from quatbatch.kernels import pose, quaternion, rotation
 
 from . import warp_kernels
 
-# ------------------------------------------------------------------------------------------
-# The expression graph
-# ------------------------------------------------------------------------------------------
-
-_COMMUTATIVE = {"mul", "add"}
 #: graph ops tallied under another name: subtraction is an add; sine and cosine are trig
 _TALLY = {"sub": "add", "sin": "trig", "cos": "trig", "abs": "neg", "floor": "neg", "max": "cmp"}
 
 
 class _Graph:
-    """Hash-consed nodes: identical (op, operands) give the same node (common subexpressions)."""
+    """Hash-consed nodes (op, operands, constant): identical ones are one node (a*b is b*a)."""
 
     def __init__(self, fold_zeros: bool):
-        self.fold_zeros = fold_zeros
-        self.nodes: list[tuple[str, tuple[int, ...], object]] = []  # (op, args, const value)
-        self.deps: list[int] = []  # bit mask of the argument leaves each node depends on
-        self.index: dict[tuple, int] = {}
+        self.fold_zeros, self.nodes, self.deps, self.index = fold_zeros, [], [], {}
 
-    def _node(self, op, args=(), value=None, dep=0) -> int:
+    def node(self, op, args=(), value=None, dep=0) -> int:
         key = (op, args, value)
-        found = self.index.get(key)
-        if found is not None:
-            return found
-        self.nodes.append((op, args, value))
-        for a in args:
-            dep |= self.deps[a]
-        self.deps.append(dep)
-        self.index[key] = len(self.nodes) - 1
-        return len(self.nodes) - 1
+        if key not in self.index:
+            for a in args:
+                dep |= self.deps[a]  # bit mask of the arguments each node depends on
+            self.index[key] = len(self.nodes)
+            self.nodes.append(key)
+            self.deps.append(dep)
+        return self.index[key]
 
-    def const(self, value: float) -> int:
-        return self._node("const", (), float(value))
-
-    def leaf(self, arg_index: int, component: int) -> int:
-        return self._node("leaf", (), (arg_index, component), dep=1 << arg_index)
-
-    def is_zero(self, i: int) -> bool:
-        op, _, value = self.nodes[i]
-        return op == "const" and value == 0.0
+    def zero(self, i: int) -> bool:
+        return self.nodes[i][0] == "const" and self.nodes[i][2] == 0.0
 
     def apply(self, op: str, *args: int) -> int:
         if self.fold_zeros:
-            if op == "mul" and any(self.is_zero(a) for a in args):
-                return self.const(0.0)
-            if op == "add" and self.is_zero(args[0]):
+            if op == "mul" and any(self.zero(a) for a in args):
+                return self.node("const", (), 0.0)
+            if op == "add" and self.zero(args[0]):
                 return args[1]
-            if op in ("add", "sub") and self.is_zero(args[1]):
+            if (op in ("add", "sub") and self.zero(args[1])) or (op == "div" and self.zero(args[0])):
                 return args[0]
-            if op == "sub" and self.is_zero(args[0]):
+            if op == "sub" and self.zero(args[0]):
                 return self.apply("neg", args[1])
-            if op == "div" and self.is_zero(args[0]):
-                return args[0]
-        if op in _COMMUTATIVE:
-            args = tuple(sorted(args))
-        return self._node(op, tuple(args))
+        return self.node(op, tuple(sorted(args)) if op in ("mul", "add") else tuple(args))
 
 
-_GRAPH: list[_Graph] = []  # the graph being built (a stack: counts never nest, but be safe)
+_GRAPH: list[_Graph] = []  # the graph being built
 
 
-def _graph() -> _Graph:
-    return _GRAPH[-1]
+def _op(op: str, *xs: Scalar) -> Scalar:
+    return Scalar(node=_GRAPH[-1].apply(op, *(x.id for x in xs)))
 
 
 class Scalar:
@@ -108,140 +68,57 @@ class Scalar:
     __hash__ = object.__hash__
 
     def __init__(self, value: float = 0.0, *, node: int | None = None):
-        self.id = _graph().const(value) if node is None else node
+        self.id = _GRAPH[-1].node("const", (), float(value)) if node is None else node
 
     @staticmethod
-    def _of(x) -> Scalar | None:
-        if isinstance(x, Scalar):
-            return x
-        if isinstance(x, (int, float)):
-            return Scalar(float(x))
-        return None
+    def of(x) -> Scalar | None:
+        return x if isinstance(x, Scalar) else Scalar(float(x)) if isinstance(x, (int, float)) else None
 
     def _bin(self, op, other, reverse=False):
-        o = Scalar._of(other)
-        if o is None:
+        if (o := Scalar.of(other)) is None:
             return NotImplemented
-        a, b = (o, self) if reverse else (self, o)
-        return Scalar(node=_graph().apply(op, a.id, b.id))
-
-    def __add__(self, o):
-        return self._bin("add", o)
-
-    def __radd__(self, o):
-        return self._bin("add", o, True)
-
-    def __sub__(self, o):
-        return self._bin("sub", o)
-
-    def __rsub__(self, o):
-        return self._bin("sub", o, True)
-
-    def __mul__(self, o):
-        return self._bin("mul", o)
-
-    def __rmul__(self, o):
-        return self._bin("mul", o, True)
-
-    def __truediv__(self, o):
-        return self._bin("div", o)
-
-    def __rtruediv__(self, o):
-        return self._bin("div", o, True)
+        return _op(op, o, self) if reverse else _op(op, self, o)
 
     def __neg__(self):
-        return Scalar(node=_graph().apply("neg", self.id))
+        return _op("neg", self)
 
-    # Comparisons are counted, and take the branch of a regular input: nonzero norms, nonzero
-    # angles (the generic path through every formula).
-    def _cmp(self, o) -> None:
-        o = Scalar._of(o)
-        _graph().apply("cmp", self.id, o.id)
-
-    def __gt__(self, o):
-        self._cmp(o)
-        return True
-
-    def __ge__(self, o):
-        self._cmp(o)
-        return True
-
-    def __lt__(self, o):
-        self._cmp(o)
-        return False
-
-    def __le__(self, o):
-        self._cmp(o)
-        return False
-
-    def __eq__(self, o):
-        self._cmp(o)
-        return False
-
-    def __ne__(self, o):
-        self._cmp(o)
-        return True
+    def _cmp(self, o, result: bool) -> bool:
+        """Counted; takes the branch of a regular input (nonzero norms and angles: the generic path)."""
+        _op("cmp", self, Scalar.of(o))
+        return result
 
 
-def _unary(op: str, x: Scalar) -> Scalar:
-    return Scalar(node=_graph().apply(op, x.id))
+for _py, _op_name in (("add", "add"), ("sub", "sub"), ("mul", "mul"), ("truediv", "div")):
+    setattr(Scalar, f"__{_py}__", lambda s, o, op=_op_name: s._bin(op, o))
+    setattr(Scalar, f"__r{_py}__", lambda s, o, op=_op_name: s._bin(op, o, True))
+for _py, _result in (("gt", True), ("ge", True), ("lt", False), ("le", False), ("eq", False), ("ne", True)):
+    setattr(Scalar, f"__{_py}__", lambda s, o, r=_result: s._cmp(o, r))
 
 
-class Vec:
-    """A vector of scalar expressions (Warp's ``wp.vector``)."""
+class Vec(tuple):
+    """A vector of scalar expressions (Warp's ``wp.vector``): vec / scalar is one division per component."""
 
-    __slots__ = ("c",)
-
-    def __init__(self, comps):
-        self.c = tuple(comps)
-
-    def __len__(self):
-        return len(self.c)
-
-    def __getitem__(self, i):
-        return self.c[i]
-
-    def _zip(self, o, f):
-        return Vec(f(a, b) for a, b in zip(self.c, o.c))
-
-    def __add__(self, o):
-        return self._zip(o, lambda a, b: a + b)
-
-    def __sub__(self, o):
-        return self._zip(o, lambda a, b: a - b)
-
-    def __neg__(self):
-        return Vec(-a for a in self.c)
-
-    def __mul__(self, s):
-        if isinstance(s, (Vec, Mat)):
-            return NotImplemented
-        return Vec(a * s for a in self.c)
-
-    def __rmul__(self, s):
-        return Vec(s * a for a in self.c)
-
-    def __truediv__(self, s):
-        return Vec(a / s for a in self.c)  # Warp's vec / scalar: one division per component
+    __neg__ = lambda s: Vec(-a for a in s)  # noqa: E731
+    __add__ = lambda s, o: Vec(a + b for a, b in zip(s, o))  # noqa: E731
+    __sub__ = lambda s, o: Vec(a - b for a, b in zip(s, o))  # noqa: E731
+    __mul__ = lambda s, k: NotImplemented if isinstance(k, tuple) else Vec(a * k for a in s)  # noqa: E731
+    __rmul__ = lambda s, k: Vec(k * a for a in s)  # noqa: E731
+    __truediv__ = lambda s, k: Vec(a / k for a in s)  # noqa: E731
 
 
-class Mat:
-    """A 3x3 matrix of scalar expressions, row-major (Warp's ``wp.matrix(..., shape=(3, 3))``)."""
+class Mat(tuple):
+    """A matrix of scalar expressions, a tuple of rows (Warp's ``wp.matrix``); products are naive sums."""
 
-    __slots__ = ("r",)
-
-    def __init__(self, rows):
-        self.r = tuple(tuple(row) for row in rows)
+    def __new__(cls, rows):
+        return super().__new__(cls, map(tuple, rows))
 
     def __getitem__(self, rc):
-        i, j = rc
-        return self.r[i][j]
+        return tuple.__getitem__(self, rc[0])[rc[1]]
 
     def __matmul__(self, o):
         if isinstance(o, Vec):  # Warp's mat-vec: each row's dot with v
-            return Vec(_dot(row, o.c) for row in self.r)
-        cols = list(zip(*o.r))
-        return Mat([[_dot(row, col) for col in cols] for row in self.r])
+            return Vec(_dot(row, o) for row in self)
+        return Mat([[_dot(row, col) for col in zip(*o)] for row in self])
 
 
 def _dot(a, b):
@@ -251,303 +128,154 @@ def _dot(a, b):
     return total
 
 
-class _WarpStandIn(types.SimpleNamespace):
-    """The part of ``warp`` the formulas use, on counting symbols."""
-
-
-def _vector(*comps, length=None, dtype=None):
-    return Vec(comps)
-
-
-def _matrix(*comps, shape=(3, 3), dtype=None):
-    rows, cols = shape
-    return Mat([comps[i * cols : (i + 1) * cols] for i in range(rows)])
-
-
-def _cross(a, b):
-    return Vec([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
-
-
 def _normalize(v):  # Warp's builtin: v / length(v), with a guard against a zero length
-    length = _unary("sqrt", _dot(v.c, v.c))
+    length = _op("sqrt", _dot(v, v))
     _ = length > Scalar(0.0)
     return v / length
 
 
-def _abs(x):
-    return Vec(_unary("abs", c) for c in x.c) if isinstance(x, Vec) else _unary("abs", x)
-
-
 def _max(x):  # Warp's max over a vector's components: one comparison per step
-    m = x.c[0]
-    for c in x.c[1:]:
-        m = Scalar(node=_graph().apply("max", m.id, c.id))
+    m = x[0]
+    for c in x[1:]:
+        m = _op("max", m, c)
     return m
 
 
 def _where(cond, a, b):
-    """A select: both sides are computed (branch-free code evaluates both), so both stay live;
-    the select itself is no arithmetic, and the comparison is counted where it is made."""
+    """A select: both sides stay live; the select is no arithmetic (the comparison is counted where made)."""
     if isinstance(a, Vec):
-        return Vec(_where(cond, x, y) for x, y in zip(a.c, b.c))
-    a, b = Scalar._of(a), Scalar._of(b)
-    return Scalar(node=_graph()._node("select", (a.id, b.id)))
+        return Vec(_where(cond, x, y) for x, y in zip(a, b))
+    return Scalar(node=_GRAPH[-1].node("select", (Scalar.of(a).id, Scalar.of(b).id)))
 
 
-_WP = _WarpStandIn(
-    abs=_abs,
+#: the part of ``warp`` the formulas use, on counting symbols
+_WP = types.SimpleNamespace(
+    abs=lambda x: Vec(_op("abs", c) for c in x) if isinstance(x, Vec) else _op("abs", x),
     max=_max,
     where=_where,
-    vector=_vector,
-    matrix=_matrix,
-    dot=lambda a, b: _dot(a.c, b.c),
-    cross=_cross,
-    sqrt=lambda x: _unary("sqrt", x),
-    cos=lambda x: _unary("cos", x),
-    sin=lambda x: _unary("sin", x),
-    floor=lambda x: _unary("floor", x),
+    vector=lambda *c, length=None, dtype=None: Vec(c),
+    matrix=lambda *c, shape=(3, 3), dtype=None: Mat([c[i * shape[1] : (i + 1) * shape[1]] for i in range(shape[0])]),
+    dot=_dot,
+    cross=lambda a, b: Vec([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]),
+    **{f: lambda x, f=f: _op(f, x) for f in ("sqrt", "cos", "sin", "floor")},
     nan=float("nan"),
     normalize=_normalize,
-    transpose=lambda m: Mat(zip(*m.r)),
-    outer=lambda a, b: Mat([[x * y for y in b.c] for x in a.c]),
+    transpose=lambda m: Mat(zip(*m)),
+    outer=lambda a, b: Mat([[x * y for y in b] for x in a]),
     static=lambda x: x,
 )
-
-# ------------------------------------------------------------------------------------------
-# Rebinding @wp.func bodies onto the stand-in
-# ------------------------------------------------------------------------------------------
-
 _WARP_FUNCTION = type(quaternion.hamilton_product)  # warp's Function class, without its private path
 _rebound_globals: dict[int, dict] = {}
 
 
-def _patched_globals(src: dict) -> dict:
-    """A copy of a kernels module's globals with ``wp`` and every user ``@wp.func`` rebound."""
-    key = id(src)
-    dst = _rebound_globals.get(key)
-    if dst is not None:
-        return dst
-    dst = dict(src)
-    _rebound_globals[key] = dst  # registered first: functions of one module call each other
-    dst["wp"] = _WP
-    for name, value in src.items():
-        if isinstance(value, _WARP_FUNCTION) and getattr(value, "func", None) is not None:
-            dst[name] = _rebind(value)
-    return dst
-
-
-def _rebind(fn) -> Callable:
-    """The Python body of ``@wp.func`` ``fn``, evaluated on counting symbols."""
+def _rebind(fn):
+    """The Python body of ``@wp.func`` ``fn``, on a copy of its module's globals with ``wp`` and every
+    ``@wp.func`` rebound (registered before filling: functions of one module call each other)."""
     py = fn.func if isinstance(fn, _WARP_FUNCTION) else fn
-    return types.FunctionType(
-        py.__code__, _patched_globals(py.__globals__), py.__name__, py.__defaults__, py.__closure__
-    )
+    if (glob := _rebound_globals.get(id(py.__globals__))) is None:
+        glob = _rebound_globals[id(py.__globals__)] = dict(py.__globals__, wp=_WP)
+        for name, value in py.__globals__.items():
+            if isinstance(value, _WARP_FUNCTION) and getattr(value, "func", None) is not None:
+                glob[name] = _rebind(value)
+    return types.FunctionType(py.__code__, glob, py.__name__, py.__defaults__, py.__closure__)
 
 
-# ------------------------------------------------------------------------------------------
-# Counting
-# ------------------------------------------------------------------------------------------
+class OpCount(namedtuple("OpCount", "mul add div neg sqrt trig cmp")):
+    """Multiplies, adds (and subtractions), divisions, negations, square roots, sines/cosines, comparisons;
+    ``flops`` is mul + add + div (negations fold into subtractions; roots and trig are listed apart)."""
 
-#: argument kinds: how many scalars, and how they are shaped
-_KIND_SIZE = {"scalar": 1, "vec3": 3, "quat": 4, "mat33": 9}
-
-
-@dataclass(frozen=True)
-class OpCount:
-    """Operations of one evaluation: multiplies, adds (and subtractions), divisions, negations,
-    square roots, sines/cosines, comparisons."""
-
-    mul: int = 0
-    add: int = 0
-    div: int = 0
-    neg: int = 0
-    sqrt: int = 0
-    trig: int = 0
-    cmp: int = 0
-
-    @property
-    def flops(self) -> int:
-        """Multiplies + adds + divisions (negations are sign flips the compiler folds into
-        subtractions; square roots and trig functions are listed apart)."""
-        return self.mul + self.add + self.div
-
-    def to_dict(self) -> dict:
-        return {**asdict(self), "flops": self.flops}
-
-
-def _make_arg(g: _Graph, index: int, kind: str):
-    leaves = [Scalar(node=g.leaf(index, c)) for c in range(_KIND_SIZE[kind])]
-    if kind == "scalar":
-        return leaves[0]
-    if kind == "mat33":
-        return Mat([leaves[0:3], leaves[3:6], leaves[6:9]])
-    return Vec(leaves)
+    flops = property(lambda self: self.mul + self.add + self.div)
 
 
 def _outputs(result) -> list[Scalar]:
     if isinstance(result, Scalar):
         return [result]
-    if isinstance(result, Vec):
-        return list(result.c)
-    if isinstance(result, Mat):
-        return list(itertools.chain.from_iterable(result.r))
-    if isinstance(result, tuple):
-        return [s for r in result for s in _outputs(r)]
-    raise TypeError(f"cannot count a result of type {type(result).__name__}")
+    if isinstance(result, (Vec, Mat)):
+        return list(result) if isinstance(result, Vec) else list(sum(result, ()))
+    return [s for r in result for s in _outputs(r)]  # several results
 
 
 def count(fn, kinds: tuple[str, ...], *, fold_zeros: bool = False, depends_on: int | None = None) -> OpCount:
-    """Operations ``fn`` executes on arguments of the given kinds.
-
-    Args:
-        fn: a ``@wp.func`` from ``quatbatch.kernels`` (or ``benchmarks.warp_kernels``), or a plain
-            Python function written against the counting symbols.
-        kinds: one of ``"scalar"``, ``"vec3"``, ``"quat"``, ``"mat33"`` per argument.
-        fold_zeros: fold operations on the constant 0 (not what IEEE-compiled code does).
-        depends_on: count only the operations that depend on this argument (by index); None
-            counts all.
-
-    Returns:
-        The counts of the operations reachable from the result (dead code is not counted;
-        comparisons are counted where they are evaluated).
-    """
+    """Operations ``fn`` (a ``@wp.func``, or a function of counting symbols) executes on arguments of
+    ``kinds`` (scalar, vec3, quat, mat33): those reachable from its result and its comparisons; with
+    ``depends_on``, only those depending on that argument."""
     g = _Graph(fold_zeros)
     _GRAPH.append(g)
     try:
-        args = [_make_arg(g, i, k) for i, k in enumerate(kinds)]
+        args = []
+        for i, k in enumerate(kinds):
+            s = [Scalar(node=g.node("leaf", (), (i, c), dep=1 << i)) for c in range(_SIZE[k])]
+            side = {"mat33": 3, "mat44": 4}.get(k)
+            args.append(
+                s[0] if k == "scalar" else Mat(s[i : i + side] for i in range(0, len(s), side)) if side else Vec(s)
+            )
         outs = _outputs((_rebind(fn) if isinstance(fn, _WARP_FUNCTION) else fn)(*args))
     finally:
         _GRAPH.pop()
-    live = set()
-    # comparisons steer selects and control flow: live, and so is what they compare
-    stack = [s.id for s in outs] + [i for i, (op, _, _) in enumerate(g.nodes) if op == "cmp"]
+    live, stack = set(), [s.id for s in outs] + [i for i, (op, _, _) in enumerate(g.nodes) if op == "cmp"]
     while stack:
-        i = stack.pop()
-        if i in live:
-            continue
-        live.add(i)
-        stack.extend(g.nodes[i][1])
-    totals = dict.fromkeys(("mul", "add", "div", "neg", "sqrt", "trig", "cmp"), 0)
+        if (i := stack.pop()) not in live:
+            live.add(i)
+            stack.extend(g.nodes[i][1])
+    totals = dict.fromkeys(OpCount._fields, 0)
     for i in live:
         op = g.nodes[i][0]
-        if op in ("const", "leaf", "select"):
-            continue
-        if depends_on is not None and not (g.deps[i] >> depends_on) & 1:
-            continue
-        totals[_TALLY.get(op, op)] += 1
+        if op not in ("const", "leaf", "select") and (depends_on is None or (g.deps[i] >> depends_on) & 1):
+            totals[_TALLY.get(op, op)] += 1
     return OpCount(**totals)
 
 
-def _matrix_product(a, b):
-    """R1 R2 with Warp's ``@`` (the library composes matrices with the builtin, not a @wp.func)."""
-    return a @ b
-
-
-@dataclass(frozen=True)
-class Formula:
-    """One row of the arithmetic table.
-
-    Attributes:
-        name: the case name it belongs to (``cases.py``), or a short key.
-        label: what the row computes.
-        fn: the ``@wp.func`` (or stand-in expression) counted.
-        kinds: its argument kinds.
-        point_arg: index of the point argument (for the shared-quaternion column), or None.
-    """
-
-    name: str
-    label: str
-    fn: object
-    kinds: tuple[str, ...]
-    point_arg: int | None = None
-
-
-#: per rotated vector: the forms the report measures, named as their cases
+_SIZE = {"scalar": 1, "vec3": 3, "quat": 4, "vec8": 8, "mat33": 9, "mat44": 16}
+QV, AXIS_ANGLE = ("quat", "vec3"), ("vec3", "scalar", "vec3")  # argument kinds
+#: (name: its case or a short key, label, the @wp.func counted, argument kinds, the point argument or None)
 ROTATION_FORMULAS = (
-    Formula("rotate/sandwich", "sandwich q (0, v) q^-1", rotation.rotate_sandwich, ("quat", "vec3"), 1),
-    Formula("rotate/sandwich+unit", "sandwich, q^-1 = q*", rotation.rotate_sandwich_unit, ("quat", "vec3"), 1),
-    Formula("rotate/rodrigues", "vector form / |q|^2", rotation.rotate_rodrigues, ("quat", "vec3"), 1),
-    Formula("rotate/rodrigues+unit", "vector form, |q| = 1", rotation.rotate_rodrigues_unit, ("quat", "vec3"), 1),
-    Formula("rotate/matrix", "R(q/|q|) v", rotation.rotate_matrix, ("quat", "vec3"), 1),
-    Formula("rotate/matrix+unit", "R(q) v, 1 - 2y^2 - 2z^2 form", rotation.rotate_matrix_unit, ("quat", "vec3"), 1),
-    Formula("apply_matrix", "R v, R given", rotation.matrix_vector, ("mat33", "vec3"), 1),
-    Formula(
-        "rotate_axis_angle", "cos t v + sin t (n x v) + ...", rotation.rotate_axis_angle, ("vec3", "scalar", "vec3")
-    ),
+    ("rotate/sandwich", "sandwich q (0, v) q^-1", rotation.rotate_sandwich, QV, 1),
+    ("rotate/sandwich+unit", "sandwich, q^-1 = q*", rotation.rotate_sandwich_unit, QV, 1),
+    ("rotate/rodrigues", "vector form / |q|^2", rotation.rotate_rodrigues, QV, 1),
+    ("rotate/rodrigues+unit", "vector form, |q| = 1", rotation.rotate_rodrigues_unit, QV, 1),
+    ("rotate/matrix", "R(q/|q|) v", rotation.rotate_matrix, QV, 1),
+    ("rotate/matrix+unit", "R(q) v, 1 - 2y^2 - 2z^2 form", rotation.rotate_matrix_unit, QV, 1),
+    ("apply_matrix", "R v, R given", rotation.matrix_vector, ("mat33", "vec3"), 1),
+    ("rotate_axis_angle", "cos t v + sin t (n x v) + ...", rotation.rotate_axis_angle, AXIS_ANGLE, None),
 )
-
 #: building the operator once (the matrix form's setup)
 SETUP_FORMULAS = (
-    Formula("to_matrix", "q -> R(q/|q|)", rotation.quat_to_matrix, ("quat",)),
-    Formula("to_matrix+unit", "q -> R(q), |q| = 1", rotation.quat_to_matrix_unit, ("quat",)),
+    ("to_matrix", "q -> R(q/|q|)", rotation.quat_to_matrix, ("quat",), None),
+    ("to_matrix+unit", "q -> R(q), |q| = 1", rotation.quat_to_matrix_unit, ("quat",), None),
 )
-
-#: composing two rotations, and restoring a drifted one
+#: composing two rotations (the library composes matrices with Warp's ``@``), restoring a drifted one
 COMPOSITION_FORMULAS = (
-    Formula("compose/quaternion", "quaternion product p q", quaternion.hamilton_product, ("quat", "quat")),
-    Formula("compose/matrix", "3x3 matrix product R1 R2", _matrix_product, ("mat33", "mat33")),
-    Formula("renormalize/quaternion", "q / |q|", quaternion.normalize, ("quat",)),
-    Formula("renormalize/matrix", "Gram-Schmidt on the rows", warp_kernels.orthonormalize, ("mat33",)),
+    ("compose/quaternion", "quaternion product p q", quaternion.hamilton_product, ("quat", "quat"), None),
+    ("compose/matrix", "3x3 matrix product R1 R2", lambda a, b: a @ b, ("mat33", "mat33"), None),
+    ("renormalize/quaternion", "q / |q|", quaternion.normalize, ("quat",), None),
+    ("renormalize/matrix", "Gram-Schmidt on the rows", warp_kernels.orthonormalize, ("mat33",), None),
 )
 
 
-def table(formulas=ROTATION_FORMULAS + SETUP_FORMULAS + COMPOSITION_FORMULAS) -> list[dict]:
+#: rigid transforms per point: R(q) v + t in each form (the kernels' point_transform adds t to the rotation), the
+#: homogeneous product M [v; 1] with M given (pose.apply_homogeneous's formula, its last row checked apart), the
+#: dual quaternion's map
+POSE_FORMULAS = (
+    *((f"poses/transform-{m}", f"R(q) v + t, {m} form", lambda q, t, v, f=f: _rebind(f)(q, v) + t,
+       ("quat", "vec3", "vec3"), 2)
+      for m, f in (("sandwich", rotation.rotate_sandwich), ("rodrigues", rotation.rotate_rodrigues),
+                   ("matrix", rotation.rotate_matrix))),
+    ("poses/apply_homogeneous", "M [v; 1], M given", lambda m, v: Vec((m @ Vec((*v, Scalar(1.0))))[:3]),
+     ("mat44", "vec3"), 1),
+    ("poses/dual_quaternion_transform", "R(r) v + 2 vec(d r^-1)", lambda dq, v: _rebind(rotation.rotate_rodrigues)(
+        Vec(dq[:4]), v) + _rebind(pose.dual_translation)(Vec(dq[:4]), Vec(dq[4:])), ("vec8", "vec3"), 1),
+)  # fmt: skip
+
+
+def table(formulas=ROTATION_FORMULAS + SETUP_FORMULAS + COMPOSITION_FORMULAS + POSE_FORMULAS) -> list[dict]:
     """The counts of every formula, as JSON-ready rows."""
-    rows = []
-    for f in formulas:
-        row = {
-            "name": f.name,
-            "label": f.label,
-            "function": getattr(getattr(f.fn, "func", f.fn), "__qualname__", str(f.fn)),
-            "compiled": count(f.fn, f.kinds).to_dict(),
-            "zeros_folded": count(f.fn, f.kinds, fold_zeros=True).to_dict(),
-            "per_point_shared": None,
-        }
-        if f.point_arg is not None:
-            row["per_point_shared"] = count(f.fn, f.kinds, depends_on=f.point_arg).to_dict()
-        rows.append(row)
-    return rows
 
+    def counted(fn, kinds, **kw) -> dict:
+        return (c := count(fn, kinds, **kw))._asdict() | {"flops": c.flops}
 
-#: Hand counts of the same formulas (compiled: shared subexpressions, dead code dropped, zeros
-#: kept), as (mul, add, div). dot3 = 3 mul + 2 add; cross = 6 mul + 3 add; Hamilton product =
-#: scalar p0 q0 - pv.qv (4 mul, 3 add) + vector p0 qv + q0 pv + pv x qv (12 mul, 9 add).
-HAND_COUNTS = {
-    # 16 unique products, 12 adds: the textbook count
-    "compose/quaternion": (16, 12, 0),
-    # 27 products, 18 adds: three dot products per row
-    "compose/matrix": (27, 18, 0),
-    # a = q (0, v): a full product, 16 mul 12 add (q0*0 and 0*qv run: IEEE); b = a q*: its scalar
-    # part is dead, the vector part 12 mul 9 add; q* costs 3 negations
-    "rotate/sandwich+unit": (28, 21, 0),
-    # as above with q^-1 = q* (1/||q||^2): + ||q||^2 (4 mul 3 add) + 1 division + 4 mul
-    "rotate/sandwich": (36, 24, 1),
-    # (w^2 - u.u) v: 4 mul 3 add + 3 mul; 2w (u x v): 1 + 6 + 3 mul, 3 add; 2(u.v) u: 3 + 1 + 3 mul,
-    # 2 add; two vector sums: 6 add -> 24 mul, 14 add
-    "rotate/rodrigues+unit": (24, 14, 0),
-    # + ||q||^2: its four squares are shared with w^2 and u.u (0 mul) but summed in another order
-    # (3 add), then 1 division (its reciprocal) and 3 mul
-    "rotate/rodrigues": (27, 17, 1),
-    # the unit matrix: 9 unique products (xx yy zz xy xz yz wx wy wz), 9 doublings, 12 adds; R v: 9 mul 6 add
-    "rotate/matrix+unit": (27, 18, 0),
-    # the normalising matrix: |q|^2 (4 mul 3 add), s = 1/|q|^2 (1 div), 6 more unique products,
-    # 6 doublings, 9 scalings by s, 13 adds (w^2 + x^2 and w^2 - x^2 each shared once); R v: 9 mul 6 add
-    "rotate/matrix": (34, 22, 1),
-    "apply_matrix": (9, 6, 0),
-    # n = axis (1/||axis||) with the length scaled by its largest component m (1/m: 1 div; 3 mul;
-    # the dot: 3 mul 2 add; m * sqrt: 1 mul; then 1 div and 3 mul); c v (3); s (n x v) (6 + 3 mul,
-    # 3 add); (1 - c)(n.v) n (3 + 1 + 3 mul, 1 + 2 add); two vector sums (6 add); the NaN-or-1
-    # factor of a zero axis (3 mul); sin and cos of t as elementary.sin_cos's polynomials (22 mul,
-    # 18 add: the reduction by pi/2 in three parts 4 mul 4 add, r^2 1 mul, two degree-5 Horner
-    # sums 10 mul 10 add, their closing terms 5 mul 4 add, the quadrant 2 mul 1 add)
-    "rotate_axis_angle": (54, 32, 2),
-    # shared quaternion, the operations that depend on the point: rodrigues keeps 19 mul 11 add and
-    # the 3 scalings by 1/||q||^2;
-    # the matrix form keeps R v only
-    "rotate/rodrigues@shared": (22, 11, 0),
-    "rotate/matrix@shared": (9, 6, 0),
-    # zeros folded: the sandwich's first product loses q0*0 and 0*qv (4 mul, 4 add; its 0 - q.v
-    # becomes a negation)
-    "rotate/sandwich+unit@folded": (24, 17, 0),
-    "rotate/sandwich@folded": (32, 20, 1),
-}
+    return [
+        {"name": name, "label": label, "function": getattr(getattr(fn, "func", fn), "__qualname__", str(fn))}
+        | {"compiled": counted(fn, kinds), "zeros_folded": counted(fn, kinds, fold_zeros=True)}
+        | {"per_point_shared": None if point is None else counted(fn, kinds, depends_on=point)}
+        for name, label, fn, kinds, point in formulas
+    ]
