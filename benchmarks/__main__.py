@@ -22,7 +22,7 @@ from .config import defaults, parse_sizes
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m benchmarks", description=__doc__.splitlines()[0].strip("`"))
+    p = argparse.ArgumentParser(prog="python -m benchmarks", description=__doc__.splitlines()[0].replace("`", ""))
     add = p.add_argument
     add("--quick", action="store_true", help="tiny sizes and few repeats: a smoke run in seconds")
     add("--sizes", type=str, help="comma-separated N of the sweep, e.g. 1e3,1e4,4e6")
