@@ -285,8 +285,8 @@ def _scipy_rigid_apply(q, t, v):
 
 
 #: frame, pose and interpolation ops: name: (inputs, traffic, keywords, {peer: (label, function, inputs)}); each
-#: gets a fresh-output row, an out= row and its peers' rows, in float32 at the reference size (and 1e6 for
-#: interpolation) and in the small-batch suite. Inputs by ``Inputs.get`` name ("q!": numpy, "q@xyzw": xyzw order).
+#: gets a fresh-output row, an out= row and its peers' rows, in float32 at 1e6 (the peers only there) and the
+#: reference size, and in the small-batch suite. Inputs by ``Inputs.get`` name ("q!": numpy, "q@xyzw": xyzw order).
 # fmt: off
 _R, _F = "roma.{}", "SciPy Rotation.{}"
 _ROMA = lambda f, *a: (_R.format(f), _roma_fn(f), a or ("q@xyzw",))  # noqa: E731
@@ -353,12 +353,11 @@ def _op_cases():
     f32 = ("float32",)
     for name, (ins, traffic, kw, peers) in OPS.items():
         group, fn = OP_GROUP.get(name, "frames"), getattr(qb, name)
-        tier = "ops+1e6" if group == "interp" else "ops"  # the interpolation targets compare peers at 1e6
         for out in (False, True):
             yield Case(f"{group}/{name}" + "+out" * out, f"qb.{name}" + " into out=" * out, group,
-                       _call(fn, *ins, out=out, **kw), traffic, tier, latency=True, dtypes=f32)
+                       _call(fn, *ins, out=out, **kw), traffic, "ops", latency=True, dtypes=f32)
         for peer, (label, f, args) in peers.items():
-            yield Case(f"{group}-peer/{name}-{peer}", label, f"{group}-peer", _call(f, *args), traffic, tier,
+            yield Case(f"{group}-peer/{name}-{peer}", label, f"{group}-peer", _call(f, *args), traffic, "ops-peer",
                        CPU if args[0].endswith("!") else ("cpu", "cuda"), latency=True, dtypes=f32)
     yield from (Case(f"poses/transform-{m}+out", f"qb.transform {m} into out=", "poses",
                      _call(qb.transform, "q", "t", "points", out=True, method=m), "pose", "ops", dtypes=f32)

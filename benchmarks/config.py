@@ -82,7 +82,8 @@ def sizes_for(config: Config, tier: str) -> tuple[int, ...]:
     """The sweep sizes a case of ``tier`` is measured at."""
     if tier == "slow":
         return tuple(n for n in config.sizes if n <= config.slow_max_n or n == config.reference_n)
-    if tier.startswith("ops"):  # the frame, pose and interpolation rows: where their targets are stated
-        at = (config.reference_n, 1_000_000) if tier == "ops+1e6" else (config.reference_n,)
+    if tier.startswith("ops"):  # the frame, pose and interpolation rows: at the reference size (their out=
+        # targets) and at 1e6, where they meet their peers (SciPy's and roma's calls take seconds at 4e6)
+        at = (1_000_000,) if tier == "ops-peer" else (config.reference_n, 1_000_000)
         return tuple(n for n in config.sizes if n in at) or config.sizes[-1:]
     return config.sizes
