@@ -138,6 +138,7 @@ class Inputs:
     poses = cached_property(lambda s: qb.pose_to_matrix(s.q, s.t))
     pose_shared = cached_property(lambda s: qb.pose_to_matrix(s.q_shared, s.t_shared))
     dual = cached_property(lambda s: qb.to_dual_quaternion(s.q, s.t))
+    warp_poses = cached_property(lambda s: qb.to_warp_transform(s.q, s.t))  # (p, q xyzw): wp.transform's layout
     fraction = cached_property(lambda s: torch.rand(s.n, dtype=s.dtype, generator=s._g).to(s.device))
     sets = cached_property(lambda s: s.q.reshape(-1, 8, 4))  # N/8 sets of 8 (N is a multiple of 8)
     source_sets = cached_property(lambda s: s.points.reshape(-1, 8, 3))
@@ -199,27 +200,31 @@ def _roma(x):
     return lambda q=x.q_xyzw, v=x.points: roma.quat_action(q, v, is_normalized=True)
 
 
-def _warp(x):
-    """Warp's built-in ``wp.quat_rotate`` once per point (inputs wrapped once; each call allocates
-    its output with torch and launches one kernel, on torch's stream on CUDA)."""
-    import warp as wp
+def _warp(kernel: str, *names: str):
+    """A plain Warp kernel of ``warp_kernels`` over the named inputs in Warp's own types (xyzw
+    ``wp.quat``, ``wp.transform``, ``wp.vec3``; wrapped once), one point per thread; each call
+    allocates its ``(N, 3)`` output with torch and launches once, on torch's stream on CUDA."""
 
-    from . import warp_kernels as wk
+    def build(x):
+        import warp as wp
 
-    scalar = wp.float64 if x.dtype == torch.float64 else wp.float32
-    wp.init()
-    device = wp.device_from_torch(x.device)
-    stream = wp.stream_from_torch(torch.cuda.current_stream(x.device)) if x.device.type == "cuda" else None
-    qa = wp.from_torch(x.q_xyzw, dtype=wk.QUAT[scalar], requires_grad=False)
-    va = wp.from_torch(x.points, dtype=wk.VEC3[scalar], requires_grad=False)
+        from . import warp_kernels as wk
 
-    def call():
-        out = torch.empty_like(x.points)
-        oa = wp.from_torch(out, dtype=wk.VEC3[scalar], requires_grad=False)
-        wp.launch(wk.warp_quat_rotate, dim=x.n, inputs=[qa, va, oa], device=device, stream=stream, record_tape=False)
-        return out
+        scalar = wp.float64 if x.dtype == torch.float64 else wp.float32
+        wp.init()
+        device = wp.device_from_torch(x.device)
+        stream = wp.stream_from_torch(torch.cuda.current_stream(x.device)) if x.device.type == "cuda" else None
+        ins = [wp.from_torch(x.get(a), dtype=wk.WARP_TYPES[a][scalar], requires_grad=False) for a in names]
 
-    return call
+        def call():
+            out = torch.empty_like(x.points)
+            oa = wp.from_torch(out, dtype=wk.VEC3[scalar], requires_grad=False)
+            wp.launch(getattr(wk, kernel), dim=x.n, inputs=[*ins, oa], device=device, stream=stream, record_tape=False)
+            return out
+
+        return call
+
+    return build
 
 
 def pytorch3d_quaternion_to_matrix(q):
@@ -326,6 +331,8 @@ OPS = {
                                 pytorch3d_transform_points, ("poses", "points")),
         "isaaclab-style": ("Isaac-Lab-style quat_apply + t (re-impl.)",
                            lambda q, t, v: isaaclab_quat_apply(q, v) + t, ("q", "t", "points")),
+        "warp-transform_point": ("Warp kernel, wp.transform_point per point", _warp("warp_transform_point",
+                                 "warp_poses", "points"), None),
         "scipy": ("SciPy RigidTransform.apply", _scipy_rigid_apply, ("q!", "t!", "points!"))}),
     "apply_homogeneous": (("poses", "points"), "homogeneous", {}, {}),
     "dual_quaternion_transform": (("dual", "points"), "dual", {}, {}),
@@ -350,25 +357,30 @@ OP_GROUP = {**dict.fromkeys(("transform", "apply_homogeneous", "dual_quaternion_
 
 
 def _op_cases():
-    f32 = ("float32",)
+    # the frame and interpolation ops in float32 at 1e6 and the reference size; the rigid transforms (and
+    # their peers but SciPy's, seconds per call at 4e6) at every size in every dtype, their own sweep
     for name, (ins, traffic, kw, peers) in OPS.items():
         group, fn = OP_GROUP.get(name, "frames"), getattr(qb, name)
+        tier, dtypes = ("all", None) if group == "poses" else ("ops", ("float32",))
         for out in (False, True):
             yield Case(f"{group}/{name}" + "+out" * out, f"qb.{name}" + " into out=" * out, group,
-                       _call(fn, *ins, out=out, **kw), traffic, "ops", latency=True, dtypes=f32)
+                       _call(fn, *ins, out=out, **kw), traffic, tier, latency=True, dtypes=dtypes)
         for peer, (label, f, args) in peers.items():
-            yield Case(f"{group}-peer/{name}-{peer}", label, f"{group}-peer", _call(f, *args), traffic, "ops-peer",
-                       CPU if args[0].endswith("!") else ("cpu", "cuda"), latency=True, dtypes=f32)
+            numpy_peer = args is not None and args[0].endswith("!")  # SciPy's, on the CPU only
+            yield Case(f"{group}-peer/{name}-{peer}", label, f"{group}-peer", f if args is None else _call(f, *args),
+                       traffic, "upto" if numpy_peer and tier == "all" else tier.replace("ops", "ops-peer"),
+                       CPU if numpy_peer else ("cpu", "cuda"), latency=True, dtypes=dtypes)
+    pose = {"tier": "all", "dtypes": None}
     yield from (Case(f"poses/transform-{m}+out", f"qb.transform {m} into out=", "poses",
-                     _call(qb.transform, "q", "t", "points", out=True, method=m), "pose", "ops", dtypes=f32)
+                     _call(qb.transform, "q", "t", "points", out=True, method=m), "pose", **pose)
                 for m in METHODS if m != DEFAULT)
     yield Case("poses/transform-shared+out", "qb.transform, one shared pose, into out=", "poses",
-               _call(qb.transform, "q_shared", "t_shared", "points", out=True), "shared", "ops", dtypes=f32)
+               _call(qb.transform, "q_shared", "t_shared", "points", out=True), "shared", **pose)
     yield Case("poses-peer/transform-shared-4x4", "plain-torch 4x4 product, one shared pose (pytorch3d style)",
-               "poses-peer", _call(pytorch3d_transform_points, "pose_shared", "points"), "shared", "ops", dtypes=f32)
+               "poses-peer", _call(pytorch3d_transform_points, "pose_shared", "points"), "shared", **pose)
     yield Case("poses/apply_homogeneous-built", "qb.apply_homogeneous(qb.pose_to_matrix(q, t), points)", "poses",
                lambda x: lambda q=x.q, t=x.t, v=x.points: qb.apply_homogeneous(qb.pose_to_matrix(q, t), v),
-               "homogeneous_built", "ops", dtypes=f32)
+               "homogeneous_built", **pose)
 # fmt: on
 
 
@@ -508,7 +520,8 @@ CASES = [
     Case("peer/einsum", "torch.einsum with R precomputed", "peer",
          lambda x: lambda m=x.matrices, v=x.points: torch.einsum("nij,nj->ni", m, v), "matrix", "slow", latency=True,
          reference=PP, note="R built outside the timed region, like apply_matrix"),
-    Case("peer/warp-quat_rotate", "Warp kernel, wp.quat_rotate per point", "peer", _warp, "forward", latency=True,
+    Case("peer/warp-quat_rotate", "Warp kernel, wp.quat_rotate per point", "peer",
+         _warp("warp_quat_rotate", "q@xyzw", "points"), "forward", latency=True,
          reference=PP, note="a plain Warp kernel: xyzw wp.quat arrays, one serial CPU launch, output allocated by torch per call"),
     # into an output allocated once: the kernel's own speed, without a fresh large result's page faults
     *(Case(f"out/{'shared-' * s}{m}", f"qb.rotate {m}, {'q of shape (4,), ' * s}out= allocated once", "out",

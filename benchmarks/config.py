@@ -21,10 +21,10 @@ class Config:
     sizes: tuple[int, ...] = (1_000, 10_000, 100_000, 1_000_000, 4_000_000, 10_000_000)
     latency_sizes: tuple[int, ...] = (64, 1024)
     dtypes: tuple[str, ...] = ("float32", "float64")
-    repeats: int = 9
+    repeats: int = 6
     rounds: int = 3
     min_sample_s: float = 0.005
-    budget_s: float = 2.5
+    budget_s: float = 1.0
     slow_max_n: int = 1_000_000
     reference_n: int = 4_000_000
     accuracy_n: int = 100_000
@@ -80,8 +80,8 @@ def parse_sizes(text: str) -> tuple[int, ...]:
 
 def sizes_for(config: Config, tier: str) -> tuple[int, ...]:
     """The sweep sizes a case of ``tier`` is measured at."""
-    if tier == "slow":
-        return tuple(n for n in config.sizes if n <= config.slow_max_n or n == config.reference_n)
+    if tier in ("slow", "upto"):  # "upto": not even at the reference size
+        return tuple(n for n in config.sizes if n <= config.slow_max_n or (tier == "slow" and n == config.reference_n))
     if tier.startswith("ops"):  # the frame, pose and interpolation rows: at the reference size (their out=
         # targets) and at 1e6, where they meet their peers (SciPy's and roma's calls take seconds at 4e6)
         at = (1_000_000,) if tier == "ops-peer" else (config.reference_n, 1_000_000)

@@ -24,6 +24,9 @@ from .config import Config, sizes_for
 
 SCHEMA_VERSION = 2
 _WARM_UP_UNDER_S = 0.1  # calls slower than this skip the per-pass warm-up (their cache state cannot matter)
+# calls slower than this (SciPy's and roma's at 1e6, seconds each) are timed once: a slow peer's ratio to a
+# kernel ten times faster needs no median, and three samples of them were half of the default run
+_ONE_SAMPLE_OVER_S = 0.25
 MMAP_THRESHOLD_BYTES = 32 << 20  # glibc's largest dynamic mmap threshold
 
 
@@ -134,6 +137,9 @@ def _pass(config, clock, device, b, r, bar, skipped) -> None:
             if r == 0:
                 e.inner, e.per_call = timing.calibrate(fns, clock, config.min_sample_s)
                 e.count = timing.sample_plan(e.per_call, e.inner, config.repeats, config.budget_s)
+                if e.per_call >= _ONE_SAMPLE_OVER_S:  # calibration timed one call after the warm-up: the sample
+                    e.samples, e.count = [e.per_call], 0
+                    continue
             rounds = max(1, min(config.rounds, e.count))  # this pass's share of the samples
             if r < rounds:
                 if r > 0 and e.per_call < _WARM_UP_UNDER_S:

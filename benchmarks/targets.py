@@ -105,8 +105,8 @@ TARGETS = [
     # poses
     ("pose_efficiency_out", "fastest transform form into out=: efficiency (floor / time)", "sweep",
      fastest(*POSE_FORMS), None, ">=", {"cpu": (0.6, None)}),
-    ("pose_vs_4x4", "every transform form into out= vs the plain-torch 4x4 product at N = 1e6, per-point poses: smallest speed-up",
-     "sweep:1000000", fastest("poses-peer/transform-4x4-pytorch3d-style"), slowest(*POSE_FORMS), ">=", {"cpu": (10.0, None)}),
+    ("pose_vs_4x4", "every transform form into out= vs the plain-torch 4x4 product, per-point poses: smallest speed-up",
+     "sweep", fastest("poses-peer/transform-4x4-pytorch3d-style"), slowest(*POSE_FORMS), ">=", {"cpu": (10.0, None)}),
     ("pose_shared_vs_4x4", "one shared pose into out= vs the plain-torch 4x4 product: speed-up", "sweep",
      fastest("poses-peer/transform-shared-4x4"), fastest("poses/transform-shared+out"), ">=", {"cpu": (1.0, None)}),
     # interpolation, averaging, conversions: each against its fastest peer at 1e6

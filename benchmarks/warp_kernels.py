@@ -1,5 +1,6 @@
 """The Warp kernels the benchmark needs itself (Warp kernels must live in a real file), float32 and float64
-by explicit overloads: ``warp_quat_rotate`` (the kernel a Warp user writes first, xyzw unit quaternions),
+by explicit overloads: ``warp_quat_rotate`` and ``warp_transform_point`` (the kernels a Warp user writes
+first, on Warp's xyzw unit quaternions and ``wp.transform`` poses),
 the drift experiment's chains (one per thread, the product recorded at each checkpoint), and the library's
 ``rotate_rodrigues`` compiled three other ways for the code-generation table."""
 
@@ -15,6 +16,9 @@ VEC3 = {wp.float32: wp.vec3f, wp.float64: wp.vec3d}
 VEC4 = {wp.float32: wp.types.vector(4, wp.float32), wp.float64: wp.types.vector(4, wp.float64)}
 QUAT = {wp.float32: wp.quatf, wp.float64: wp.quatd}
 MAT33 = {wp.float32: wp.mat33f, wp.float64: wp.mat33d}
+TRANSFORM = {wp.float32: wp.transformf, wp.float64: wp.transformd}
+#: the Warp type of each input of ``cases.Inputs`` a plain Warp kernel reads
+WARP_TYPES = {"q@xyzw": QUAT, "points": VEC3, "warp_poses": TRANSFORM}
 BLOCK = 8  # points per thread of the blocked variant
 Array = wp.array(dtype=Any)
 
@@ -23,6 +27,12 @@ Array = wp.array(dtype=Any)
 def warp_quat_rotate(q: Array, v: Array, out: Array):
     i = wp.tid()
     out[i] = wp.quat_rotate(q[i], v[i])
+
+
+@wp.kernel(enable_backward=False)
+def warp_transform_point(xf: Array, v: Array, out: Array):
+    i = wp.tid()
+    out[i] = wp.transform_point(xf[i], v[i])
 
 
 @wp.func
@@ -94,6 +104,7 @@ def rodrigues_blocked(q: Array, v: Array, out: Array):
 for _s in (wp.float32, wp.float64):
     _a, _a2 = (lambda t: wp.array(dtype=t)), (lambda t: wp.array2d(dtype=t))
     wp.overload(warp_quat_rotate, [_a(QUAT[_s]), _a(VEC3[_s]), _a(VEC3[_s])])
+    wp.overload(warp_transform_point, [_a(TRANSFORM[_s]), _a(VEC3[_s]), _a(VEC3[_s])])
     wp.overload(quaternion_chain, [_a(VEC4[_s]), _a(int), int, _a2(VEC4[_s])])
     wp.overload(matrix_chain, [_a(MAT33[_s]), _a(int), int, _a2(MAT33[_s])])
     wp.overload(rodrigues_vec_typed, [_a(VEC4[_s]), _a(VEC3[_s]), _a(VEC3[_s])])
