@@ -149,29 +149,15 @@ def measure(points: int, workdir: Path, repeats: int = 3) -> dict:
     }
 
 
-def markdown(result: dict) -> list[str]:
-    """The report's section: the table, the targets and the commands (or why PCL was skipped)."""
+def markdown(result: dict) -> str:
+    """The report's section (its prose in ``report_template.md``): the table, the targets and the commands
+    (or why PCL was skipped)."""
+    from .render import TEXT
+
     qb, pcl, bare, t, mb = result["quatbatch"], result["pcl"], result["bare_import"], result["targets"], 1e6
     first = f"{qb['first_byte_s']:.2f} s" if qb["first_byte_s"] is not None else "n/a"
     rows = [("`quatbatch rotate` (binary PLY)", qb, first), ('`python -c "import quatbatch.numpy"`', bare, "")]
     rows[1:1] = [(f"`{PCL}` (binary PCD)", pcl, "")] if pcl["found"] else []
-    m = result["machine"]
-    lines = [
-        "## End to end against PCL",
-        "",
-        f"One process per run, start to exit, {result['points']:,} float32 points from the page cache, one "
-        f"quaternion, the default float64 compute; median of {result['repeats']} runs back to back "
-        f"(load {m['load_1min']:.2f} on {m['cpus']} CPUs).",
-        "",
-        *([f"PCL skipped: {pcl['reason']}.", ""] if not pcl["found"] else []),
-        "| | wall | peak RSS | first output byte |",
-        "| --- | --- | --- | --- |",
-        *(
-            f"| {name} | {r['wall_s']:.2f} s | {r['peak_rss_bytes'] / mb:.0f} MB | {f}".rstrip() + " |"
-            for name, r, f in rows
-        ),
-        "",
-    ]
     verdict, over, checks = {True: "pass", False: "**fail**"}, result["rss_over_bare_bytes"], []
     if (s := result["speedup"]) is not None:
         checks.append(f"speed-up over PCL {s:.2f}x (>= {t['speedup_min']:g}x: {verdict[s >= t['speedup_min']]})")
@@ -180,6 +166,16 @@ def markdown(result: dict) -> list[str]:
     if (f := qb["first_byte_s"]) is not None:
         ok = verdict[f < t["first_byte_max_s"]]
         checks.append(f"first output byte {f:.2f} s (< {t['first_byte_max_s']:g} s: {ok})")
-    lines += ["; ".join(checks) + ".", "", "Commands:", ""]
-    lines += [f"- {name}: `{shlex.join(cmd)}`" for name, cmd in result["commands"].items() if cmd]
-    return lines + ["", f"Versions: {', '.join(f'{k} {v}' for k, v in result['versions'].items() if v)}.", ""]
+    return TEXT["endtoend"].format(
+        points=result["points"],
+        repeats=result["repeats"],
+        m=result["machine"],
+        skipped="" if pcl["found"] else f"PCL skipped: {pcl['reason']}.\n\n",
+        rows="\n".join(
+            f"| {name} | {r['wall_s']:.2f} s | {r['peak_rss_bytes'] / mb:.0f} MB | {f}".rstrip() + " |"
+            for name, r, f in rows
+        ),
+        checks="; ".join(checks),
+        commands="\n".join(f"- {name}: `{shlex.join(cmd)}`" for name, cmd in result["commands"].items() if cmd),
+        versions=", ".join(f"{k} {v}" for k, v in result["versions"].items() if v),
+    )

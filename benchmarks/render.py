@@ -1,151 +1,21 @@
 """The report and plots, rendered from the result document alone: every constant they need is read from
-the JSON, never from today's library, so ``--render`` re-creates a report byte for byte. The markdown is
-one template: raw figures are its ``{doc[...]}`` fields, tables and sentences the rest."""
+the JSON, never from today's library, so ``--render`` re-creates a report byte for byte. The markdown's
+prose is ``report_template.md``: raw figures are its ``{doc[...]}`` fields, tables and lists built here."""
 
 from __future__ import annotations
 
 import re
 from pathlib import Path
 
-TEMPLATE = """\
-# quatbatch benchmark: {title}
 
-> {kind} of `python -m benchmarks`, commit `{commit}`, {m[date_utc]}, {doc[duration_s]:.0f} s.
+def _sections(text: str) -> dict[str, str]:
+    """The template file's sections by name: the text under each ``<!-- name -->`` line."""
+    parts = re.split(r"^<!-- (\w+) -->\n", text.replace("\\\n", ""), flags=re.MULTILINE)
+    return {name: body.rstrip("\n") for name, body in zip(parts[1::2], parts[2::2])}
 
-{busy}{partial}## Speed targets
 
-The targets, computed from this run's medians at {where}.
-
-{targets}
-
-Readings of the wording (`benchmarks/targets.py`): the fastest method is the fastest of the three normalising \
-forms (`assume_unit=False`); roma is called with `is_normalized=True` (its cheapest path); 'well under plain torch' \
-means at most half the time of the faster plain-torch re-implementation; where a row pairs cases, the worst pair \
-counts and every pair is listed.
-
-## Machine
-
-- CPU: {m[cpu_model]}, {m[logical_cpus]} logical CPUs ({m[usable_cpus]} usable); caches: {caches}; memory {memory}
-{card}- Threads: torch {m[torch_threads]}, quatbatch {m[quatbatch_threads]}
-- Versions: quatbatch {v[quatbatch]}, torch {v[torch]}, warp {v[warp]}, numpy {v[numpy]}, scipy {v[scipy]}, \
-roma {v[roma]}; Python {m[python]}; {m[os]}
-- Commit: `{m[git][commit]}` on `{m[git][branch]}`{dirty}
-- Date: {m[date_utc]}; load average at start {load0}, at end {load1}; other processes kept {other} CPUs busy on \
-average during the run
-- Allocator environment: {malloc}
-- Timer: `{doc[clock]}`; command line: `{argv}`
-
-## How to read this
-
-- **Floor**: the time a plain torch copy (`dst.copy_(src)`, torch's default threads, destination allocated \
-beforehand) takes to move the bytes the case must move, over a working set of the same size, measured in this run \
-at the same N and dtype, interleaved with the cases. Bytes per point in float32 (q quaternion, v point, R matrix, \
-out result, d a gradient; float64 doubles them): {traffic}.
-- **Efficiency** = floor / time: 1.0 runs at copy speed. Ratios between rows are meaningful; absolute times only \
-beside this machine.
-- Each figure is the median of up to {cfg[repeats]} samples taken in {cfg[rounds]} round-robin passes over all \
-cases of a size (each sample repeats the call to last at least {sample_ms:g} ms); quartiles are in the JSON.
-- The inputs of a size are allocated once and every call rotates the same arrays; the output is a fresh tensor \
-each call (the API is out of place), as for every peer.{sets}
-{bandwidth}
-## All cases at N = {n}
-
-{all_cases}
-
-'vs fastest form': time relative to the fastest `qb.rotate` method in the same dtype. 'spread': the interquartile \
-range of the samples over their median (float32 if measured), and the number of samples.
-
-{bars}## Time per point and efficiency against N
-
-{curves}{sweep}Empty cells: not measured at that size (the slow peers and compositions run up to N = {slow_max_n} \
-and at N = {reference_n}, to keep the default run in minutes).
-
-### Working sets and caches
-
-Forward working set per N (quaternions + points + output), and the smallest cache level (total over its \
-instances) it fits in. Where it fits, the floor is a cache copy, and so are the cases: the efficiency then \
-compares against cache bandwidth, which is harder to reach than DRAM's.
-
-{working_sets}
-
-## Shared quaternion, backward, threads
-
-{ratios}
-
-{codegen}## Small batches
-
-Time per call ({dtype0}), the whole call: validation, dispatch, launch, allocation.
-
-{latency}
-
-## The note's argument in numbers
-
-Arithmetic per rotated vector, counted by evaluating the library's own `@wp.func` formulas on counting symbols \
-(`benchmarks/flops.py`): shared subexpressions once, dead code dropped, no algebra changed (Warp compiles CPU code \
-without fast-math, so the sandwich's multiplications by the 0 of `(0, v)` run; 'zeros folded' removes them). \
-'Shared q' counts only the work that depends on the point, i.e. what is left per point when one quaternion rotates \
-all points and its own part is done once. mul + add + div = flops; sqrt and sin/cos listed apart.
-
-{flops}
-
-Building the matrix once: {setup}. The matrix form is that plus R v ({rv[mul]} mul + {rv[add]} add).
-
-Per composition of two rotations, and per renormalisation of a drifted one:
-
-{compose}
-
-Measured: `qb.multiply` on N quaternion pairs ({b_cq} B per product in float32) and `torch.matmul` on N matrix \
-pairs ({b_cm} B per product).
-
-{verdict}
-
-## Accuracy
-
-Error per point `|v' - v'_ref| / |v|` on {acc[n]:,} uniform random rotations and Gaussian points, against a \
-reference computed in {acc[reference]} (unit roundoff {acc[reference_eps]:.1e}) from the inputs as rounded to the \
-dtype measured. In units of the dtype's machine epsilon (float32 1.2e-7, float64 2.2e-16).
-
-{accuracy}
-
-### Drift under composition
-
-{drift[steps]:,} rotations by {drift[angle]:g} rad about a random axis composed one at a time (left products), \
-{drift[chains]} chains per row, one chain per Warp thread; the error of the running product (computed in float64 \
-from the stored product): `| |q| - 1 |` for quaternions, `||R^T R - I||_F` for matrices; median over chains (worst \
-in brackets). Renormalised: `q / |q|` (the library's `normalize`) or Gram-Schmidt on the rows, after every step.
-
-{drift_table}
-
-{endtoend}## Notes
-
-{notes}
-"""
-BUSY = """**The machine was busy during this run**: other processes kept {:.2f} of its {} CPUs busy on average. \
-Contention slows torch's multi-threaded ops (the floor's copy, the torch-based peers) most, so read efficiencies \
-and ratios beside the 'spread' column and the per-size 'other load' rows.
-
-"""
-MMAP = """ Outputs this large are above glibc's largest mmap threshold ({} MiB), so each one is mapped fresh and \
-page-faulted in on its first write, and unmapped when freed. The floor's destination is allocated once and does \
-not pay this; any out-of-place call does (torch's own ops included)."""
-VERDICT = {
-    "quaternion": "The measurement **disagrees with the note**: a quaternion form is fastest in {quat} of {spots}, "
-    "although R v with R given needs {f[apply_matrix]} flops against the vector form's {f[rotate/rodrigues]}. Rotating "
-    "a batch is bound by memory traffic and per-call costs, not by arithmetic, and the matrix moves half as many "
-    "bytes again per point.",
-    "matrix": "The measurement **agrees with the note** in {mat} of {spots}: a matrix path is fastest there{most}.",
-    "split": "The measurement is **split** between the quaternion and the matrix forms.",
-}
+TEXT = _sections(Path(__file__).with_name("report_template.md").read_text())
 NOTE_FORMS = ("rotate/rodrigues", "rotate/sandwich", "rotate/matrix", "apply_matrix")
-CODEGEN = """## Code generation on the CPU
-
-The library's `rotate_rodrigues` compiled four ways and run on one thread into an output allocated beforehand, \
-so only the generated loop differs. Packed / scalar: floating-point instructions on packed (SIMD, 4 to 16 lanes) \
-or single values in the module's object code (`objdump`, both dtypes' overloads together).
-
-{}
-
-"""
 
 
 def n_label(n) -> str:
@@ -274,10 +144,9 @@ def _bandwidth(d: Doc) -> str:
     if not (fl := [f for f in d.doc["floors"] if f["traffic"] == "forward"]):
         return ""
     best, big = max(fl, key=lambda f: f["bandwidth_gbs"]), max(fl, key=lambda f: (f["n"], f["dtype"]))
-    text = f"- Copy bandwidth (bytes moved / time) of the forward floor: at most {best['bandwidth_gbs']:.0f} GB/s "
-    text += f"(N = {n_label(best['n'])}, {best['dtype']}, working set {b_label(best['working_set_bytes'])} in {best['cache_level']})"
+    text = TEXT["bandwidth"].format(best=best, n=n_label(best["n"]), ws=b_label(best["working_set_bytes"]))
     if big is not best:
-        text += f"; {big['bandwidth_gbs']:.0f} GB/s at the largest N, {n_label(big['n'])} {big['dtype']} ({big['cache_level']})"
+        text += TEXT["bandwidth_largest"].format(big=big, n=n_label(big["n"]))
     return text + ".\n"
 
 
@@ -358,7 +227,7 @@ def _codegen(d: Doc) -> str:
             row += [t_label(t / d.n) if t else "", ratio(t, d.time("codegen/library", d.n, dt))]
         rows.append(row)
     header = ["variant", "packed / scalar instructions", *_per_dtype(d, "per point", "time / library's")]
-    return CODEGEN.format(table(header, rows)) if rows else ""
+    return TEXT["codegen"].format(table=table(header, rows)) + "\n\n" if rows else ""
 
 
 def _latency(d: Doc) -> str:
@@ -399,20 +268,14 @@ def _compose(d: Doc) -> tuple[str, str]:
 def _verdict(d: Doc) -> str:
     n, f = d.n, {k: d.flops[k]["compiled"]["flops"] for k in NOTE_FORMS}
     if not all(d.time(k, n) for k in NOTE_FORMS):
-        return "(The verdict needs rotate/rodrigues, rotate/sandwich, rotate/matrix and apply_matrix measured.)"
+        return TEXT["verdict_missing"]
     q, mat = d.k["itemsize"]["float32"] * 4, d.k["itemsize"]["float32"] * 9
-    lines = [
-        "**Against the note.** The note holds the vector form to be less efficient than homogeneous transforms (the "
-        f"matrix). Counted per point with one quaternion each: vector form {f['rotate/rodrigues']} flops, sandwich "
-        f"{f['rotate/sandwich']}, matrix form {f['rotate/matrix']} (R built per point), R v with R given "
-        f"{f['apply_matrix']}; bytes per point: {d.bytes('forward')} for the quaternion forms, {d.bytes('matrix')} "
-        f"with R given (a matrix is {mat} B, a quaternion {q} B)."
-    ]
+    lines = [TEXT["verdict"].format(f=f, forward=d.bytes("forward"), matrix=d.bytes("matrix"), mat=mat, q=q)]
     wins, spots = dict.fromkeys(NOTE_FORMS, 0), 0
     for dt in d.dtypes:
         if all((t := {k: d.time(k, n, dt) for k in NOTE_FORMS}).values()):
             order = ", ".join(f"`{k}` {d.ns(k, n, dt)} ns" for k in sorted(t, key=t.get))
-            lines.append(f"Measured at N = {n_label(n)}, {dt}: {order} per point.")
+            lines.append(TEXT["verdict_measured"].format(n=n_label(n), dtype=dt, order=order))
         for size in (s for s in d.sizes if s >= 100_000):  # where per-call costs no longer dominate
             if all((t := {k: d.time(k, size, dt) for k in NOTE_FORMS}).values()):
                 wins[min(t, key=t.get)] += 1
@@ -420,28 +283,20 @@ def _verdict(d: Doc) -> str:
     quat, matw = wins["rotate/rodrigues"] + wins["rotate/sandwich"], wins["rotate/matrix"] + wins["apply_matrix"]
     if spots:
         counts = ", ".join(f"`{k}` {wins[k]}" for k in NOTE_FORMS)
-        lines.append(f"Fastest of the four in each of the {spots} measurements from N = 1e5 up (all dtypes): {counts}.")
+        lines.append(TEXT["verdict_wins"].format(spots=spots, counts=counts))
         most = " (mostly R given, the cheapest arithmetic)" if wins["apply_matrix"] >= wins["rotate/matrix"] else ""
         which = "quaternion" if quat > matw else "matrix" if matw > quat else "split"
-        lines.append(VERDICT[which].format(quat=quat, mat=matw, spots=spots, f=f, most=most))
+        lines.append(TEXT[f"verdict_{which}"].format(quat=quat, mat=matw, spots=spots, f=f, most=most))
     t = [d.time(k, n) for k in NOTE_FORMS]
     best = max(filter(None, (d.row(k, n)["efficiency"] for k in NOTE_FORMS)), default=None)
-    lines.append(
-        f"At N = {n_label(n)} float32 the four are within {max(t) / min(t) - 1:.0%} of each other while the best "
-        f"reaches {num(best)} of the floor: their differences are small beside what every form leaves on the table, "
-        "so this ranking reflects the present kernels and may change as they approach the floor."
-    )
+    lines.append(TEXT["verdict_close"].format(n=n_label(n), spread=max(t) / min(t) - 1, best=num(best)))
     if all((ts := {k: d.time(k, n) for k in ("shared/rodrigues", "shared/matrix", "shared/sandwich")}).values()):
         order = sorted(ts, key=ts.get)
         pp = {k: (d.flops[k.replace("shared", "rotate")]["per_point_shared"] or {}).get("flops") for k in ts}
         times = ", ".join(f"`{k}` {num(ts[k] / n * 1e9, 3)} ns" for k in order)
         end = "; the matrix is fastest, as the arithmetic predicts." if order[0] == "shared/matrix" else "."
-        lines.append(
-            "With one quaternion for all points the note's point is the matrix's: built once, R v costs "
-            f"{pp['shared/matrix']} flops per point against the vector form's {pp['shared/rodrigues']} (even with its "
-            f"quaternion-only part hoisted; the kernel recomputes it per point), for the same {d.bytes('shared')} B "
-            f"per point. Measured at N = {n_label(n)} float32: {times} per point{end}"
-        )
+        fields = {"pp": pp, "bytes": d.bytes("shared"), "n": n_label(n), "times": times, "end": end}
+        lines.append(TEXT["verdict_shared"].format(**fields))
     return "\n".join(lines + _pose_verdict(d))
 
 
@@ -457,12 +312,9 @@ def _pose_verdict(d: Doc) -> list[str]:
     counts = ", ".join(f"{k.split('/')[1]} {d.flops[k]['compiled']['flops']}" for k in cases)
     best, peer = min(t, key=t.get), d.time("poses-peer/transform-4x4-pytorch3d-style", n)
     verdict = "agrees with the note" if best == "poses/apply_homogeneous" else "disagrees with the note"
-    return [
-        f"**Rigid transforms.** Flops per point: {counts}; bytes per point {d.bytes('pose')} from (q, t), "
-        f"{d.bytes('homogeneous')} with the 4x4 M given, {d.bytes('dual')} from a dual quaternion. Into out= at "
-        f"N = {n_label(n)} float32: {order} per point. The measurement **{verdict}** here: the fastest is "
-        f"`{cases[best]}` (the plain-torch 4x4 product takes {num(peer and peer / n * 1e9, 3)} ns)."
-    ]
+    fields = {k: d.bytes(k) for k in ("pose", "homogeneous", "dual")} | {"counts": counts, "order": order}
+    fields |= {"n": n_label(n), "verdict": verdict, "best": cases[best], "peer": num(peer and peer / n * 1e9, 3)}
+    return [TEXT["verdict_pose"].format(**fields)]
 
 
 def _accuracy(d: Doc) -> tuple[str, str]:
@@ -484,16 +336,16 @@ def _notes(d: Doc) -> str:
     lines = [f"- `{c['name']}`: {c['note'].rstrip('.')}." for c in d.doc["cases"] if c["note"]]
     if slow := ", ".join(f"`{c['name']}`" for c in d.doc["cases"] if c["tier"] == "slow"):
         top, ref = n_label(d.cfg["slow_max_n"]), n_label(d.cfg["reference_n"])
-        lines.append(f"- Measured up to N = {top} and at N = {ref} only (slow, or large temporaries): {slow}.")
+        lines.append(TEXT["note_slow"].format(top=top, ref=ref, slow=slow))
     for dt in d.dtypes:
         alloc, best = d.time("reference/new-output", d.n, dt), d.fastest_form(d.n, dt)
         if alloc and best:
             size, mmap = 3 * d.k["itemsize"][dt] * d.n, d.k["mmap_threshold_bytes"]  # the (N, 3) result
-            lines.append(
-                f"- {dt}: a fresh `(N, 3)` output alone (`torch.empty_like(points).fill_(0)`, {b_label(size)}) takes "
-                f"{t_label(alloc)} at N = {n_label(d.n)}, {alloc / best:.0%} of the fastest method's {t_label(best)}."
-                + (MMAP.format(mmap >> 20) if d.doc["device"] == "cpu" and size > mmap else "")
-            )
+            fields = {"dtype": dt, "size": b_label(size), "alloc": t_label(alloc), "n": n_label(d.n)}
+            line = TEXT["note_output"].format(**fields, share=alloc / best, best=t_label(best))
+            if d.doc["device"] == "cpu" and size > mmap:
+                line += " " + TEXT["note_mmap"].format(mib=mmap >> 20)
+            lines.append(line)
     for s in d.doc["skipped"]:
         lines.append(f"- **Skipped** `{s['case']}` ({s['suite']}, N = {n_label(s['n'])}, {s['dtype']}): {s['reason']}")
     return "\n".join(lines)
@@ -519,11 +371,11 @@ def markdown(doc: dict, plots: list[str]) -> str:
         "title": f"GPU ({m['cuda']['name']})" if m["cuda"] else "GPU" if doc["device"] == "cuda" else "CPU",
         "kind": "the complete default run" if cfg["is_default"] else f"**a partial run** ({'; '.join(flags)})",
         "commit": (m["git"]["commit"] or "unknown")[:12] + (" (uncommitted changes)" if m["git"]["dirty"] else ""),
-        "busy": BUSY.format(busy, cpus) if busy is not None and busy > 0.25 * cpus else "",
-        "partial": "" if cfg["is_default"] else f"Sizes or repeats differ from the default: the figures below are indicative, and the targets are evaluated at {at}.\n\n",
+        "busy": TEXT["busy"].format(load=busy, cpus=cpus) + "\n\n" if busy is not None and busy > 0.25 * cpus else "",
+        "partial": "" if cfg["is_default"] else TEXT["partial"].format(at=at) + "\n\n",
         "where": f"N = {n_label(d.n)}, float32" + ("" if at_ref else " (indicative: not the reference size)"),
         "targets": _targets(d), "traffic": _traffic(d), "sample_ms": cfg["min_sample_s"] * 1e3,
-        "sets": " On the card, consecutive calls cycle through several input sets so that together they exceed twice the L2." * (doc["device"] == "cuda"),
+        "sets": " " + TEXT["sets"] if doc["device"] == "cuda" else "",
         "bandwidth": _bandwidth(d), "n": n_label(d.n), "all_cases": _all_cases(d),
         "bars": "".join(f"![{p}]({p})\n\n" for p in plots if "bars" in p),
         "curves": "".join(f"![{p}]({p})\n\n" for p in plots if "bars" not in p),
@@ -532,9 +384,9 @@ def markdown(doc: dict, plots: list[str]) -> str:
         "latency": _latency(d), "flops": _flops(d), "setup": setup, "rv": d.flops["apply_matrix"]["compiled"],
         "compose": compose, "b_cq": d.bytes("compose_quaternion"), "b_cm": d.bytes("compose_matrix"),
         "verdict": _verdict(d), "accuracy": accuracy, "drift_table": drift, "notes": _notes(d),
-        "endtoend": "\n".join(endtoend(doc["endtoend"])) + "\n" if doc["endtoend"] else "",
+        "endtoend": endtoend(doc["endtoend"]) + "\n\n" if doc["endtoend"] else "",
     }  # fmt: skip
-    return TEMPLATE.format(**fields)
+    return TEXT["report"].format(**fields) + "\n"
 
 
 PANELS = (  # title, case groups, floor traffic
