@@ -531,7 +531,8 @@ def test_plot_target_line_is_the_device_bound():
 
 
 def test_no_reference_to_missing_design_doc():
-    for path in [*(REPO / "benchmarks").glob("*.py"), REPO / "tests" / "test_benchmarks.py"]:
+    benchmarks = REPO / "benchmarks"
+    for path in [*benchmarks.glob("*.py"), benchmarks / "report_template.md", REPO / "tests" / "test_benchmarks.py"]:
         text = path.read_text()
         assert "DESIGN" + ".md" not in text and "the " + "lead" not in text, path
 
