@@ -337,6 +337,8 @@ def _notes(d: Doc) -> str:
     if slow := ", ".join(f"`{c['name']}`" for c in d.doc["cases"] if c["tier"] == "slow"):
         top, ref = n_label(d.cfg["slow_max_n"]), n_label(d.cfg["reference_n"])
         lines.append(TEXT["note_slow"].format(top=top, ref=ref, slow=slow))
+    if upto := ", ".join(f"`{c['name']}`" for c in d.doc["cases"] if c["tier"] == "upto"):
+        lines.append(TEXT["note_upto"].format(top=n_label(d.cfg["slow_max_n"]), upto=upto))
     for dt in d.dtypes:
         alloc, best = d.time("reference/new-output", d.n, dt), d.fastest_form(d.n, dt)
         if alloc and best:

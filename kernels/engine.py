@@ -70,6 +70,8 @@ class KernelSpec:
             gradients asked for; the others cost nothing).
         scalar: the Warp scalar type of every array (float16/bfloat16 compute in float32).
         backward: also build Warp's adjoint (for ops differentiated by it; see ``quatbatch._ops``).
+        vectorize: let LLVM vectorise the CPU loop across threads (the bare ``wp.tid()``); False
+            adds the (zero) ``start`` to the index, which keeps the loop scalar (see ``scalar_loop``).
     """
 
     name: str
@@ -80,6 +82,7 @@ class KernelSpec:
     stores: tuple[bool, ...]
     scalar: Any
     backward: bool = False
+    vectorize: bool = True
 
     @property
     def strided(self) -> bool:
@@ -90,7 +93,8 @@ class KernelSpec:
     def kernel_name(self) -> str:
         letters = "".join(_MODE_LETTER[m] for m in self.modes)
         stores = "".join("w" if s else "x" for s in self.stores)
-        return f"{self.name}__{letters}__{stores}__{self.scalar.__name__}" + ("__adj" if self.backward else "")
+        suffix = ("__adj" if self.backward else "") + ("" if self.vectorize or self.strided else "__scalar")
+        return f"{self.name}__{letters}__{stores}__{self.scalar.__name__}{suffix}"
 
 
 def kernel_source(spec: KernelSpec) -> str:
@@ -103,7 +107,10 @@ def kernel_source(spec: KernelSpec) -> str:
     k, m = len(spec.inputs), len(spec.outputs)
     args = [f"x{i}: wp.array(dtype=Any)" for i in range(k)] + [f"y{j}: wp.array(dtype=Any)" for j in range(m)]
     args += ["start: int", "shape: wp.vec4i"] + [f"s{i}: wp.vec4i" for i in range(k)]
-    body = ["p = wp.tid() + start", "i = unravel(p, shape)"] if spec.strided else ["p = wp.tid()"]
+    if spec.strided:
+        body = ["p = wp.tid() + start", "i = unravel(p, shape)"]
+    else:
+        body = ["p = wp.tid()" if spec.vectorize else "p = wp.tid() + start"]
     for i, (kind, mode) in enumerate(zip(spec.inputs, spec.modes)):
         offset = {CONTIGUOUS: f"p * {kind.size}", SINGLE: "0", STRIDED: f"wp.dot(i, s{i})"}[mode]
         body.append(f"a{i} = load_{i}(x{i}, {offset})")

@@ -42,6 +42,7 @@ class Op:
         vjp: ``@wp.func (*input values, *result gradients) -> input gradient(s)``, or None for
             Warp's adjoint of ``forward``.
         half: accepts float16/bfloat16 storage (computed in float32).
+        vectorize: whether the CPU loop is vectorised across elements (see ``vectorizes``).
         function: the public function that calls it, for messages (default: ``name``).
     """
 
@@ -52,6 +53,7 @@ class Op:
     vjp: Any = None
     half: bool = False
     function: str = ""
+    vectorize: bool = True
 
     @property
     def public_name(self) -> str:
@@ -75,6 +77,7 @@ class Op:
             modes,
             stores or (True,) * len(self.outputs),
             scalar,
+            vectorize=self.vectorize,
         )
 
     def adjoint_spec(self, scalar) -> KernelSpec:
@@ -98,6 +101,7 @@ class Op:
             self.vjp,
             half=self.half,
             function=self.public_name,
+            vectorize=self.vectorize,
         )
 
     def __repr__(self) -> str:

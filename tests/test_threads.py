@@ -54,3 +54,30 @@ def test_concurrent_calls_agree_with_serial_ones():
         threaded = list(pool.map(qb.rotate, qs, vs))
     for a, b in zip(serial, threaded):
         torch.testing.assert_close(a, b, rtol=0, atol=0)
+
+
+def test_kernels_kept_scalar_take_the_zero_start_and_agree_across_threads():
+    # apply_matrix's CPU loop is kept scalar (LLVM vectorises it with gathers, which were slower): its kernel
+    # adds the launch's start, which every chunk of a contiguous launch passes as 0 over its slice
+    import warp as wp
+
+    from quatbatch._rotation import APPLY_MATRIX, ROTATE
+    from quatbatch.kernels.engine import CONTIGUOUS, kernel_source
+
+    modes = (CONTIGUOUS, CONTIGUOUS)
+    assert "p = wp.tid() + start\n" in kernel_source(APPLY_MATRIX.spec(modes, wp.float32))
+    assert "p = wp.tid()\n" in kernel_source(ROTATE["rodrigues", False, False].spec(modes, wp.float32))
+    g = torch.Generator().manual_seed(1)
+    m, v = qb.to_matrix(qb.random(300_001, generator=g)), torch.randn(300_001, 3, generator=g)
+    qb.set_num_threads(1)
+    try:
+        one = qb.apply_matrix(m, v)
+    finally:
+        qb.set_num_threads(None)
+    qb.set_num_threads(4)
+    try:
+        four = qb.apply_matrix(m, v)
+    finally:
+        qb.set_num_threads(None)
+    torch.testing.assert_close(four, one, rtol=0, atol=0)
+    torch.testing.assert_close(one, torch.einsum("nij,nj->ni", m.double(), v.double()).float())
