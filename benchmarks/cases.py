@@ -212,7 +212,7 @@ def _warp(kernel: str, *names: str):
 
         scalar = wp.float64 if x.dtype == torch.float64 else wp.float32
         wp.init()
-        device = wp.device_from_torch(x.device)
+        device = wp.device_from_torch(x.points.device)  # an indexed device ("cuda:0"), as Warp needs
         stream = wp.stream_from_torch(torch.cuda.current_stream(x.device)) if x.device.type == "cuda" else None
         ins = [wp.from_torch(x.get(a), dtype=wk.WARP_TYPES[a][scalar], requires_grad=False) for a in names]
 

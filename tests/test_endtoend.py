@@ -59,9 +59,8 @@ def test_the_pcl_part(result):
 
 
 def test_markdown_renders_the_section(result):
-    lines = endtoend.markdown(result)
-    text = "\n".join(lines)
-    assert lines[0] == "## End to end against PCL"
+    text = endtoend.markdown(result)
+    assert text.splitlines()[0] == "## End to end against PCL"
     assert "| `quatbatch rotate` (binary PLY) |" in text
     assert ("| `pcl_transform_point_cloud` (binary PCD) |" in text) == HAS_PCL
     assert ("PCL skipped: " in text) == (not HAS_PCL)
