@@ -69,9 +69,21 @@ def errors(case: Case, x: Inputs) -> dict:
     return row | {"max_eps": max_rel / eps, "rms_eps": rms_rel / eps}
 
 
-def accuracy_table(cases: list[Case], n: int, dtypes: list[torch.dtype], device: torch.device) -> list[dict]:
-    """Errors of every case that rotates points, in each dtype, on ``n`` points."""
-    return [errors(c, x) for dt in dtypes for x in [Inputs(n, dt, device, seed=1234)] for c in cases if c.reference]
+def accuracy_table(
+    cases: list[Case], n: int, dtypes: list[torch.dtype], device: torch.device, skipped: list
+) -> list[dict]:
+    """Errors of every case that rotates points, in each dtype, on ``n`` points; a case that raises is
+    recorded in ``skipped`` (as the sweep records it), never the end of the run and its timings."""
+    rows = []
+    for dt in dtypes:
+        x = Inputs(n, dt, device, seed=1234)
+        for c in (c for c in cases if c.reference):
+            try:
+                rows.append(errors(c, x))
+            except Exception as exc:  # an optional peer missing or broken
+                dtype = str(dt).removeprefix("torch.")
+                skipped.append({"case": c.name, "suite": "accuracy", "n": n, "dtype": dtype, "reason": repr(exc)})
+    return rows
 
 
 def drift(steps: int, chains: int, dtypes: list[torch.dtype], device: torch.device) -> dict:

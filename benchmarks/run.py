@@ -103,7 +103,7 @@ def run(config: Config, progress: bool = True) -> dict:
             _rows(b, caches, floors, results)
         dtypes = [getattr(torch, d) for d in config.dtypes]
         bar.set_description_str("accuracy")
-        acc_rows = accuracy.accuracy_table(selected, config.accuracy_n, dtypes, device)
+        acc_rows = accuracy.accuracy_table(selected, config.accuracy_n, dtypes, device, skipped)
         bar.set_description_str("drift")
         drift = accuracy.drift(config.drift_steps, config.drift_chains, dtypes, device)
     finally:

@@ -283,6 +283,19 @@ def test_every_case_runs_on_tiny_inputs(case, device):
         assert accuracy.errors(case, x)["max_rel"] < 1e-12  # float64: every case rotates correctly
 
 
+def test_a_case_that_fails_in_the_accuracy_table_is_recorded_not_fatal():
+    # on a card, a broken peer once ended the run here, after every timing had been taken
+    def broken(x):
+        raise RuntimeError("no such device")
+
+    bad = cases.Case("peer/broken", "a peer that raises", "peer", broken, "forward", reference=cases.PP)
+    skipped: list = []
+    rows = accuracy.accuracy_table([bad, cases.by_name("rotate/rodrigues")], 16, [torch.float64], "cpu", skipped)
+    assert [r["case"] for r in rows] == ["rotate/rodrigues"] and rows[0]["max_rel"] < 1e-12
+    assert skipped == [{"case": "peer/broken", "suite": "accuracy", "n": 16, "dtype": "float64",
+                        "reason": "RuntimeError('no such device')"}]  # fmt: skip
+
+
 def test_one_thread_case_restores_the_thread_count():
     before = qb.get_num_threads()
     cases.by_name(f"threads/{qb.DEFAULT_METHOD}@1").build(cases.Inputs(8, torch.float32, "cpu"))()
