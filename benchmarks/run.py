@@ -125,12 +125,14 @@ def run(config: Config, progress: bool = True) -> dict:
 
 
 def _pass(config, clock, device, b, r, bar, skipped) -> None:
-    """One pass over a block: fresh inputs, then (first pass) calibration, then this pass's samples."""
-    sets = [cases.Inputs(b["n"], getattr(torch, b["dtype"]), device, seed=k) for k in range(b["sets"])]
-    for e in b["entries"]:
+    """One pass over a block: fresh inputs, then (first pass) calibration, then this pass's samples.
+    Entries with no samples left for this pass are not even built (building can cost a call, and a
+    block with none left allocates no inputs): slow calls take all theirs in the first pass."""
+    live = [e for e in b["entries"] if not e.failed and (r == 0 or r < max(1, min(config.rounds, e.count)))]
+    bar.update(len(b["entries"]) - len(live))
+    sets = [cases.Inputs(b["n"], getattr(torch, b["dtype"]), device, seed=k) for k in range(b["sets"])] if live else []
+    for e in live:
         bar.update(1)
-        if e.failed:
-            continue
         bar.set_postfix_str(e.name, refresh=False)
         try:
             fns = e.make(sets, device)
@@ -141,11 +143,10 @@ def _pass(config, clock, device, b, r, bar, skipped) -> None:
                     e.samples, e.count = [e.per_call], 0
                     continue
             rounds = max(1, min(config.rounds, e.count))  # this pass's share of the samples
-            if r < rounds:
-                if r > 0 and e.per_call < _WARM_UP_UNDER_S:
-                    timing.warm_up(fns, clock)
-                share = e.count // rounds + (r < e.count % rounds)
-                e.samples += timing.take_samples(fns, clock, e.inner, share, offset=r)
+            if r > 0 and e.per_call < _WARM_UP_UNDER_S:
+                timing.warm_up(fns, clock)
+            share = e.count // rounds + (r < e.count % rounds)
+            e.samples += timing.take_samples(fns, clock, e.inner, share, offset=r)
         except Exception as exc:  # an optional peer missing or broken: recorded, never hidden
             e.failed = True
             skipped.append({"case": e.name, "suite": b["suite"], "n": b["n"], "dtype": b["dtype"], "reason": repr(exc)})
