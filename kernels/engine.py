@@ -17,7 +17,8 @@ plain loop over the thread index with constant strides, which LLVM's loop vector
 SIMD code across threads; a runtime offset (``start + wp.tid()``) stopped the vectoriser (0 packed
 instructions, 2x slower), so without a strided operand the index is ``wp.tid()`` and CPU threads
 get slices of the arrays; only kernels with a strided operand, which unravel their index with
-divisions anyway, take ``start``. One element per thread is also what a GPU wants.
+divisions anyway, take ``start`` (and the few ops kept scalar on purpose, ``KernelSpec.vectorize``).
+One element per thread is also what a GPU wants.
 
 Warp kernels take a fixed argument list, so the kernel of each (func, kinds, modes) is rendered
 from one template (``kernel_source`` shows it) and compiled by Warp like a kernel written in a
@@ -70,8 +71,9 @@ class KernelSpec:
             gradients asked for; the others cost nothing).
         scalar: the Warp scalar type of every array (float16/bfloat16 compute in float32).
         backward: also build Warp's adjoint (for ops differentiated by it; see ``quatbatch._ops``).
-        vectorize: let LLVM vectorise the CPU loop across threads (the bare ``wp.tid()``); False
-            adds the (zero) ``start`` to the index, which keeps the loop scalar (see ``scalar_loop``).
+        vectorize: let LLVM vectorise the CPU loop across elements (the bare ``wp.tid()``); False
+            adds the launch's ``start`` (0 there) to the index, which keeps the loop scalar: for
+            ops whose vectorised loop is the slower one (``quatbatch._op.Op.vectorize``).
     """
 
     name: str

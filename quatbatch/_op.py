@@ -42,7 +42,8 @@ class Op:
         vjp: ``@wp.func (*input values, *result gradients) -> input gradient(s)``, or None for
             Warp's adjoint of ``forward``.
         half: accepts float16/bfloat16 storage (computed in float32).
-        vectorize: whether the CPU loop is vectorised across elements (see ``vectorizes``).
+        vectorize: whether LLVM may vectorise the CPU loop across elements; False where the
+            vectorised loop measured slower (``apply_matrix``: gathers for its 9-scalar stride).
         function: the public function that calls it, for messages (default: ``name``).
     """
 
