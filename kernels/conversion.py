@@ -12,7 +12,18 @@ from typing import Any
 import warp as wp
 
 from .elementary import arctan2, sin_cos
-from .quaternion import length, norm, normalize, normalize_vjp, quaternion, select3, select4, unit_or_x, vector_part
+from .quaternion import (
+    length,
+    nan_unless,
+    norm,
+    normalize,
+    normalize_vjp,
+    quaternion,
+    select3,
+    select4,
+    unit_or_x,
+    vector_part,
+)
 
 
 @wp.func
@@ -31,8 +42,7 @@ def from_axis_angle(axis: Any, angle: Any):
     with selects and polynomial sines (``elementary``): a CPU loop of it vectorises."""
     n, nonzero = unit_or_x(axis)
     s, c = sin_cos(type(angle)(0.5) * angle)
-    degenerate = (not nonzero) and angle != type(angle)(0.0)
-    return quaternion(c, s * n) * wp.where(degenerate, type(angle)(wp.nan), type(angle)(1.0))
+    return quaternion(c, s * n) * nan_unless(nonzero or angle == type(angle)(0.0), angle)
 
 
 @wp.func
@@ -49,7 +59,7 @@ def to_axis_angle(q: Any):
     angle = type(w)(2.0) * arctan2(s, wp.where(nonzero, wp.abs(w), one))
     sign = wp.where(w < zero, -one, one)
     axis = select3(s > zero, u * (sign / wp.where(s > zero, s, one)), wp.vector(one, zero, zero))
-    nan = wp.where(nonzero, one, type(w)(wp.nan))
+    nan = nan_unless(nonzero, w)
     return axis * nan, angle * nan
 
 
@@ -137,7 +147,7 @@ def from_matrix(m: Any):
     one = type(best)(1.0)
     sign = wp.where(q[0] < type(best)(0.0), -one, one)
     det = wp.determinant(m)
-    return q * (sign * wp.where(det > type(det)(0.0), one, type(best)(wp.nan)))  # NaN compares false
+    return q * (sign * nan_unless(det > type(det)(0.0), best))  # NaN compares false
 
 
 @wp.func
@@ -217,7 +227,7 @@ def to_euler_zxz(q: Any):
     a = arctan2(wp.where(has_wz, z, zero), wp.where(has_wz, w, one))
     b = arctan2(wp.where(has_xy, y, zero), wp.where(has_xy, x, one))
     theta = type(w)(2.0) * arctan2(length(xy), wp.where(has_wz, length(wz), one))
-    nan = wp.where(has_wz or has_xy, one, type(w)(wp.nan))
+    nan = nan_unless(has_wz or has_xy, w)
     return wp.vector(wrap_angle(a - b), theta, wrap_angle(a + b)) * nan
 
 

@@ -32,7 +32,7 @@ import warp as wp
 
 from .conversion import wrap_angle
 from .elementary import arctan2, sin_cos
-from .quaternion import norm_squared
+from .quaternion import nan_unless, norm_squared
 
 #: the index of each axis letter
 AXES = {"x": 0, "y": 1, "z": 2}
@@ -163,7 +163,7 @@ def euler_funcs(seq: str) -> tuple[Any, Any]:
             last = zero
         # NaN for q = 0, by a scale factor rather than an early return or a vector select (each
         # slowed this CPU kernel down five times)
-        scale = scale * wp.where(norm_squared(q) == zero, type(w)(wp.nan), type(w)(1.0))
+        scale = scale * nan_unless(norm_squared(q) != zero, w)
         return scale * wp.vector(wrap_angle(first), middle - type(w)(wp.static(offset)), wrap_angle(last))
 
     return from_euler, to_euler

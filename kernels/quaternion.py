@@ -48,6 +48,13 @@ def identity_like(x: Any):
 
 
 @wp.func
+def nan_unless(ok: bool, x: Any):
+    """1 where ``ok``, else NaN, in the scalar type of x: a row's result times it is NaN in that
+    row only (a factor rather than a select or an early return, so a CPU loop stays SIMD)."""
+    return wp.where(ok, type(x)(1.0), type(x)(wp.nan))
+
+
+@wp.func
 def nan_quaternion(x: Any):
     """(NaN, NaN, NaN, NaN) in the scalar type of x: the result of a degenerate row."""
     nan = type(x)(wp.nan)

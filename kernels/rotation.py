@@ -23,6 +23,7 @@ from .quaternion import (
     conjugate,
     hamilton_product,
     inverse,
+    nan_unless,
     norm_squared,
     pure,
     unit_or_x,
@@ -125,9 +126,8 @@ def rotate_axis_angle(axis: Any, angle: Any, v: Any):
     NaN. Selects and polynomial sines (``elementary``): a CPU loop of it vectorises."""
     n, nonzero = unit_or_x(axis)
     s, c = sin_cos(angle)
-    degenerate = (not nonzero) and angle != type(angle)(0.0)
     moved = c * v + s * wp.cross(n, v) + ((type(angle)(1.0) - c) * wp.dot(n, v)) * n
-    return moved * wp.where(degenerate, type(angle)(wp.nan), type(angle)(1.0))
+    return moved * nan_unless(nonzero or angle == type(angle)(0.0), angle)
 
 
 # ---------------------------------------------------------------------------------------------
