@@ -14,6 +14,7 @@ from __future__ import annotations
 import types
 from collections import namedtuple
 
+from quatbatch._pose import TRANSFORM
 from quatbatch.kernels import pose, quaternion, rotation
 
 from . import warp_kernels
@@ -177,7 +178,13 @@ def _rebind(fn):
         for name, value in py.__globals__.items():
             if isinstance(value, _WARP_FUNCTION) and getattr(value, "func", None) is not None:
                 glob[name] = _rebind(value)
-    return types.FunctionType(py.__code__, glob, py.__name__, py.__defaults__, py.__closure__)
+    # a func a factory built (``pose.point_transform``, ``rotation.point_rotation``) reaches the funcs it
+    # composes through its closure: those are rebound too
+    cells = tuple(
+        types.CellType(_rebind(c.cell_contents) if isinstance(c.cell_contents, _WARP_FUNCTION) else c.cell_contents)
+        for c in py.__closure__ or ()
+    )
+    return types.FunctionType(py.__code__, glob, py.__name__, py.__defaults__, cells or None)
 
 
 class OpCount(namedtuple("OpCount", "mul add div neg sqrt trig cmp")):
@@ -252,18 +259,16 @@ COMPOSITION_FORMULAS = (
 )
 
 
-#: rigid transforms per point: R(q) v + t in each form (the kernels' point_transform adds t to the rotation), the
-#: homogeneous product M [v; 1] with M given (pose.apply_homogeneous's formula, its last row checked apart), the
-#: dual quaternion's map
+#: rigid transforms per point: each form's declared ``transform`` op (R(q) v + t) and the dual quaternion's map,
+#: counted from their own funcs; the homogeneous product M [v; 1] with M given is ``pose.apply_homogeneous``'s
+#: formula without its check of the last row (a branch the counter cannot follow)
 POSE_FORMULAS = (
-    *((f"poses/transform-{m}", f"R(q) v + t, {m} form", lambda q, t, v, f=f: _rebind(f)(q, v) + t,
-       ("quat", "vec3", "vec3"), 2)
-      for m, f in (("sandwich", rotation.rotate_sandwich), ("rodrigues", rotation.rotate_rodrigues),
-                   ("matrix", rotation.rotate_matrix))),
+    *((f"poses/transform-{m}", f"R(q) v + t, {m} form", TRANSFORM[m, False, False].forward,
+       ("quat", "vec3", "vec3"), 2) for m in ("sandwich", "rodrigues", "matrix")),
     ("poses/apply_homogeneous", "M [v; 1], M given", lambda m, v: Vec((m @ Vec((*v, Scalar(1.0))))[:3]),
      ("mat44", "vec3"), 1),
-    ("poses/dual_quaternion_transform", "R(r) v + 2 vec(d r^-1)", lambda dq, v: _rebind(rotation.rotate_rodrigues)(
-        Vec(dq[:4]), v) + _rebind(pose.dual_translation)(Vec(dq[:4]), Vec(dq[4:])), ("vec8", "vec3"), 1),
+    ("poses/dual_quaternion_transform", "R(r) v + 2 vec(d r^-1)", pose.dual_quaternion_transform,
+     ("vec8", "vec3"), 1),
 )  # fmt: skip
 
 
