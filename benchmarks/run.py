@@ -124,11 +124,16 @@ def run(config: Config, progress: bool = True) -> dict:
     return doc | {"endtoend": None}
 
 
+def _passes(config: Config, e: _Entry) -> int:
+    """The passes an entry's samples are spread over (one if it takes a single sample or none after the first)."""
+    return max(1, min(config.rounds, e.count))
+
+
 def _pass(config, clock, device, b, r, bar, skipped) -> None:
     """One pass over a block: fresh inputs, then (first pass) calibration, then this pass's samples.
     Entries with no samples left for this pass are not even built (building can cost a call, and a
     block with none left allocates no inputs): slow calls take all theirs in the first pass."""
-    live = [e for e in b["entries"] if not e.failed and (r == 0 or r < max(1, min(config.rounds, e.count)))]
+    live = [e for e in b["entries"] if not e.failed and (r == 0 or r < _passes(config, e))]
     bar.update(len(b["entries"]) - len(live))
     sets = [cases.Inputs(b["n"], getattr(torch, b["dtype"]), device, seed=k) for k in range(b["sets"])] if live else []
     for e in live:
@@ -142,7 +147,7 @@ def _pass(config, clock, device, b, r, bar, skipped) -> None:
                 if e.per_call >= _ONE_SAMPLE_OVER_S:  # calibration timed one call after the warm-up: the sample
                     e.samples, e.count = [e.per_call], 0
                     continue
-            rounds = max(1, min(config.rounds, e.count))  # this pass's share of the samples
+            rounds = _passes(config, e)  # this pass's share of the samples
             if r > 0 and e.per_call < _WARM_UP_UNDER_S:
                 timing.warm_up(fns, clock)
             share = e.count // rounds + (r < e.count % rounds)
