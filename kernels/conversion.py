@@ -124,30 +124,43 @@ def polar_rotation(m: Any):
 
 
 @wp.func
+def quaternion_of_rotation(r: Any):
+    """The unit quaternion (w >= 0) of a rotation matrix r, by Shepperd's method: the column of
+    N(r) + I = 4 q q^T (``horn_matrix``) with the largest diagonal t_k = 4 q_k^2 >= 1, which is
+    4 q_k q, normalised (robust at every angle). Written on scalars with selects rather than
+    branches and 4x4 temporaries, so a CPU loop vectorises (Warp's vector ``wp.where`` is a
+    branch: ``select4``). The column's entries are at most 4 for a rotation: the plain root
+    cannot overflow. No check: r must be a rotation."""
+    one = type(r[0, 0])(1.0)
+    t0 = one + r[0, 0] + r[1, 1] + r[2, 2]
+    t1 = one + r[0, 0] - r[1, 1] - r[2, 2]
+    t2 = one - r[0, 0] + r[1, 1] - r[2, 2]
+    t3 = one - r[0, 0] - r[1, 1] + r[2, 2]
+    xw, yw, zw = r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]
+    xy, xz, yz = r[0, 1] + r[1, 0], r[0, 2] + r[2, 0], r[1, 2] + r[2, 1]
+    q = wp.vector(t0, xw, yw, zw)
+    best = t0
+    q = select4(t1 > best, wp.vector(xw, t1, xy, xz), q)
+    best = wp.max(best, t1)
+    q = select4(t2 > best, wp.vector(yw, xy, t2, yz), q)
+    best = wp.max(best, t2)
+    q = select4(t3 > best, wp.vector(zw, xz, yz, t3), q)
+    sign = wp.where(q[0] < type(one)(0.0), -one, one)
+    return q * (sign / wp.sqrt(wp.dot(q, q)))
+
+
+@wp.func
 def from_matrix(m: Any):
     """The unit quaternion (w >= 0) of the rotation nearest M: the polar factor of M (SciPy's
     from_matrix), so a scaled or skewed rotation matrix gives its rotation exactly
     (from_matrix(2 R) is R). NaN where det M <= 0 (a reflection, or singular) or M is not finite.
 
-    ``polar_rotation`` gives the rotation R; its quaternion is Shepperd's (the column of
-    N(R) + I = 4 q q^T with the largest diagonal, normalised: robust at every angle; N is
-    ``horn_matrix``), taken with selects rather than branches, so a CPU loop vectorises (Warp's
-    vector ``wp.where`` is a branch: ``select4``). That quaternion is also the top eigenvector of
-    N(M), which is what ``from_matrix_vjp`` differentiates."""
-    r = polar_rotation(m)
-    a = horn_matrix(r) + wp.identity(n=4, dtype=type(m[0, 0]))
-    q = wp.vector(a[0, 0], a[1, 0], a[2, 0], a[3, 0])
-    best = a[0, 0]
-    q = select4(a[1, 1] > best, wp.vector(a[0, 1], a[1, 1], a[2, 1], a[3, 1]), q)
-    best = wp.max(best, a[1, 1])
-    q = select4(a[2, 2] > best, wp.vector(a[0, 2], a[1, 2], a[2, 2], a[3, 2]), q)
-    best = wp.max(best, a[2, 2])
-    q = select4(a[3, 3] > best, wp.vector(a[0, 3], a[1, 3], a[2, 3], a[3, 3]), q)
-    q = normalize(q)
-    one = type(best)(1.0)
-    sign = wp.where(q[0] < type(best)(0.0), -one, one)
+    ``polar_rotation`` gives the rotation R, ``quaternion_of_rotation`` its quaternion. That
+    quaternion is also the top eigenvector of N(M), which is what ``from_matrix_vjp``
+    differentiates."""
+    q = quaternion_of_rotation(polar_rotation(m))
     det = wp.determinant(m)
-    return q * (sign * nan_unless(det > type(det)(0.0), best))  # NaN compares false
+    return q * nan_unless(det > type(det)(0.0), det)  # NaN compares false
 
 
 @wp.func

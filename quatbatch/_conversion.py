@@ -33,6 +33,13 @@ FROM_MATRIX = declare(
 )
 
 
+# Shepperd's method alone, for matrices known to be rotations: differentiated by Warp's adjoint, the
+# derivative of what it computes (off SO(3) that is not the polar factor's derivative)
+FROM_MATRIX_VALID = declare(
+    Op("from_matrix_valid", (("matrix", MAT33),), (QUAT,), conversion.quaternion_of_rotation, function="from_matrix")
+)
+
+
 FROM_AXIS_ANGLE = declare(
     Op("from_axis_angle", (("axis", VEC3), ("angle", SCALAR)), (QUAT,), conversion.from_axis_angle)
 )
@@ -247,29 +254,36 @@ def to_matrix(front, q, *, assume_unit=False, out=None):
 
 
 @public
-def from_matrix(front, matrix, *, out=None):
+def from_matrix(front, matrix, *, assume_valid=False, out=None):
     """The unit quaternion (``w >= 0``) of the rotation nearest ``matrix``: its polar factor,
     as SciPy's ``Rotation.from_matrix`` takes it, so a scaled or slightly skewed rotation matrix
     gives its rotation exactly (``from_matrix(2 * R)`` is ``R``'s quaternion).
 
-    The quaternion is the top eigenvector of Horn's 4x4 matrix of ``matrix``: Shepperd's method
-    (robust at every angle, exact for a rotation matrix) gives a first estimate and power steps
-    refine it, to rounding for any matrix not near rank one (where the nearest rotation is
-    ill-conditioned).
+    The polar factor comes from Higham's Newton iteration (six steps, no branch: to rounding for
+    any matrix not near rank one, where the nearest rotation is ill-conditioned), its quaternion
+    from Shepperd's method (robust at every angle). The iteration is most of the cost:
+    ``assume_valid=True`` (SciPy's keyword) skips it for matrices that are rotations already.
 
     Args:
         matrix: ``(..., 3, 3)`` float {array} acting on column vectors.
+        assume_valid: promise that every matrix is a rotation (orthonormal, determinant 1, to
+            rounding), as SciPy's ``assume_valid``: Shepperd's method alone, about twice as
+            fast on the CPU (the stride-9 loads cost as much as the iteration).
+            Nothing is checked; any other matrix gives a meaningless (finite) quaternion.
         out: a contiguous ``(..., 4)`` {array} to write into.
 
     Returns:
         ``(..., 4)`` {array}, scalar first ``(w, x, y, z)``; NaN in the rows whose determinant is
-        not positive (a reflection or a singular matrix has no nearest proper rotation here).
+        not positive (a reflection or a singular matrix has no nearest proper rotation here;
+        ``assume_valid=True`` skips that test too).
 
     Example:
         >>> from_matrix(2 * to_matrix({new}([0., 0, 0, 1])))  # the scale does not matter
         {array}([0., 0., 0., 1.])
+        >>> from_matrix(to_matrix({new}([0., 0, 0, 1])), assume_valid=True)
+        {array}([0., 0., 0., 1.])
     """
-    return front.run(FROM_MATRIX, (matrix,), out)
+    return front.run(FROM_MATRIX_VALID if flag("assume_valid", assume_valid) else FROM_MATRIX, (matrix,), out)
 
 
 @public

@@ -1,6 +1,8 @@
 """Gradients: gradcheck in float64 for every op and method, float32 against a plain-torch
 reference, broadcast reductions, and no NaN gradients at a zero angle or at the identity."""
 
+import functools
+
 import numpy as np
 import pytest
 import torch
@@ -62,6 +64,7 @@ def test_gradcheck_elementwise_ops(rng, device):
     for axis_q in ([0.9, 0.1, 0.2, 0.3], [0.1, 0.9, 0.2, 0.3], [0.1, 0.2, 0.9, 0.3], [0.1, 0.2, 0.3, 0.9]):
         m = qb.to_matrix(torch.tensor(axis_q, dtype=torch.float64, device=device)).detach().requires_grad_()
         _gradcheck(qb.from_matrix, m)
+        _gradcheck(functools.partial(qb.from_matrix, assume_valid=True), m)
 
 
 def _reference_rotate(q, v):

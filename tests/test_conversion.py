@@ -94,16 +94,34 @@ def test_to_matrix_hand_value():
 @pytest.mark.parametrize("device", DEVICES)
 @pytest.mark.parametrize("dtype", DTYPES)
 @pytest.mark.parametrize("regime", REGIMES)
-def test_from_matrix_matches_scipy_at_every_angle(rng, device, dtype, regime):
+@pytest.mark.parametrize("assume_valid", [False, True])
+def test_from_matrix_matches_scipy_at_every_angle(rng, device, dtype, regime, assume_valid):
     q_ref = quaternions(rng, 1000, regime)
     q_ref = q_ref / np.linalg.norm(q_ref, axis=-1, keepdims=True)
     m = t(scipy_rotation(q_ref).as_matrix(), dtype, device)
-    q = qb.from_matrix(m)
+    q = qb.from_matrix(m, assume_valid=assume_valid)
     assert (q[:, 0] >= 0).all()
     ref = scipy_rotation(q_ref).as_quat(canonical=True, scalar_first=True)
     # canonical SciPy also has w >= 0, so the two agree elementwise except where w ~ 0
     same_rotation(q, ref, dtype)
     assert_close(qb.to_matrix(q), m.double().cpu().numpy(), scale=1.0, factor=4)
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_from_matrix_assume_valid_skips_only_the_orthogonalisation(rng, dtype):
+    # on rotation matrices both paths give the same quaternion (to rounding); on a scaled one only
+    # the default finds the rotation, and assume_valid leaves a reflection's row finite, unchecked
+    r = t(scipy_rotation(quaternions(rng, 500)).as_matrix(), dtype)
+    valid = qb.from_matrix(r, assume_valid=True)
+    assert_close(valid, qb.from_matrix(r).double().cpu().numpy(), scale=1.0, factor=8)
+    scaled = 2.0 * r[:3]
+    assert_close(qb.from_matrix(scaled), valid[:3].double().numpy(), scale=1.0, factor=8)
+    assert not torch.allclose(qb.from_matrix(scaled, assume_valid=True), valid[:3], atol=1e-2)
+    reflection = -r[:1]
+    assert torch.isnan(qb.from_matrix(reflection)).all()
+    assert torch.isfinite(qb.from_matrix(reflection, assume_valid=True)).all()
+    with pytest.raises(TypeError, match="assume_valid"):
+        qb.from_matrix(r, assume_valid=1)
 
 
 @pytest.mark.parametrize("device", DEVICES)

@@ -45,7 +45,7 @@ def _cases(rng, dtype):
         "from_axis_angle": [((axis, angle), {}), ((axis, 1.25), {})],
         "to_axis_angle": [((p,), {})],
         "to_matrix": [((p,), {}), ((q,), {"assume_unit": True})],
-        "from_matrix": [((m,), {}), ((m * 2.5,), {})],
+        "from_matrix": [((m,), {}), ((m * 2.5,), {}), ((m,), {"assume_valid": True})],
         "from_euler_zxz": [((angle, angle[::-1].copy(), 0.3), {})],
         "to_euler_zxz": [((p,), {})],
         "wxyz_to_xyzw": [((q,), {})],

@@ -656,7 +656,14 @@ TABLE: tuple[Op, ...] = (
         options={"assume_unit": (False, True)},
         unit_only=UNIT_ONLY,
     ),
-    Op("from_matrix", (Operand("matrix", (3, 3), ROTATION_MATRIX),), ((4,),), _ref_from_matrix, key=_sign_free),
+    Op(
+        "from_matrix",
+        (Operand("matrix", (3, 3), ROTATION_MATRIX),),
+        ((4,),),
+        lambda m, **_: _ref_from_matrix(m),
+        key=_sign_free,
+        options={"assume_valid": (False, True)},  # the matrices are rotations: both paths apply
+    ),
     Op(
         "from_euler_zxz",
         (Operand("phi", (), ANGLE), Operand("theta", (), ANGLE), Operand("psi", (), ANGLE)),
