@@ -378,6 +378,8 @@ def _op_cases():
                _call(qb.transform, "q_shared", "t_shared", "points", out=True), "shared", **pose)
     yield Case("poses-peer/transform-shared-4x4", "plain-torch 4x4 product, one shared pose (pytorch3d style)",
                "poses-peer", _call(pytorch3d_transform_points, "pose_shared", "points"), "shared", **pose)
+    yield Case("frames/from_matrix-valid+out", "qb.from_matrix(assume_valid=True) into out=", "frames",
+               _call(qb.from_matrix, "matrices", out=True, assume_valid=True), "R>q", "ops", dtypes=("float32",))
     yield Case("poses/apply_homogeneous-built", "qb.apply_homogeneous(qb.pose_to_matrix(q, t), points)", "poses",
                lambda x: lambda q=x.q, t=x.t, v=x.points: qb.apply_homogeneous(qb.pose_to_matrix(q, t), v),
                "homogeneous_built", **pose)

@@ -88,6 +88,8 @@ TARGETS = [
     *((f"efficiency_out_{op}", f"qb.{op} into out=: efficiency (floor / time)", "sweep",
        fastest(op_case(op, True)), None, ">=", {"cpu": (0.6 if op in FAST_FRAME_OPS else 0.4, None)})
       for op in FRAME_OPS + ["apply_matrix"] + INTERP_OPS),
+    ("efficiency_out_from_matrix_valid", "qb.from_matrix(assume_valid=True) into out=: efficiency (floor / time)",
+     "sweep", fastest("frames/from_matrix-valid+out"), None, ">=", {}),
     ("frames_vs_roma", "every frame op vs roma's equivalent at N = 1e6: smallest speed-up", "sweep:1000000",
      each(*(p for op in FRAME_OPS for p in op_peers(op, "roma"))), each(*(op_case(op) for op in FRAME_OPS)), ">=",
      {"cpu": (5.0, None)}),
