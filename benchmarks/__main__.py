@@ -29,7 +29,12 @@ def _parser() -> argparse.ArgumentParser:
     add("--dtype", choices=("float32", "float64", "both"), default="both")
     add("--device", choices=("cpu", "cuda"), default="cpu")
     add("--out", type=Path, help="output folder (default benchmarks/results, or results/quick with --quick)")
-    add("--repeats", type=int, help="samples per case and size (default: 9 on the CPU, 25 on CUDA)")
+    add(
+        "--repeats",
+        type=int,
+        help="samples per case and size (default: "
+        f"{defaults('cpu').repeats} on the CPU, {defaults('cuda').repeats} on CUDA)",
+    )
     add("--only", type=str, help="comma-separated glob patterns of case names, e.g. 'rotate/*,peer/*'")
     add("--list", action="store_true", help="list the cases and exit")
     add("--render", type=Path, metavar="JSON", help="measure nothing: re-write the report and plots of a saved "
@@ -68,8 +73,11 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     config = dataclasses.replace(defaults(args.device, args.quick), **changes)
 
+    import warp
+
     from .run import run
 
+    warp.config.log_level = warp.LOG_WARNING  # the benchmark's own Warp kernels would log each module load
     doc = run(config, progress=not args.no_progress)
     if args.endtoend > 0:
         from . import endtoend

@@ -17,8 +17,9 @@ class Config:
     run up to ``slow_max_n`` and at ``reference_n``, where the targets are stated; ``only``: name globs."""
 
     device: str = "cpu"
-    # one size a decade (plus the reference 4e6) keeps the default run to a few minutes on two cores
-    sizes: tuple[int, ...] = (1_000, 10_000, 100_000, 1_000_000, 4_000_000, 10_000_000)
+    # one size a decade up to the reference 4e6 (float32 working sets from 40 kB to 160 MB: L1 to
+    # DRAM) keeps the default run to a few minutes on two cores; add 1e7 with --sizes
+    sizes: tuple[int, ...] = (1_000, 10_000, 100_000, 1_000_000, 4_000_000)
     latency_sizes: tuple[int, ...] = (64, 1024)
     dtypes: tuple[str, ...] = ("float32", "float64")
     repeats: int = 6

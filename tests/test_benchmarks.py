@@ -241,7 +241,7 @@ def test_parse_sizes_rejects(text):
 
 def test_defaults():
     cpu, gpu = config.defaults("cpu"), config.defaults("cuda")
-    assert cpu.sizes[0] == 1_000 and cpu.sizes[-1] == 10_000_000
+    assert cpu.sizes[0] == 1_000 and cpu.sizes[-1] == 4_000_000  # L1 to DRAM, a few minutes on two cores
     assert cpu.reference_n == 4_000_000 and cpu.reference_n in cpu.sizes
     assert cpu.is_default and not config.defaults("cpu", quick=True).is_default
     assert gpu.sizes[0] == 10_000 and gpu.sizes[-1] == 100_000_000 and gpu.latency_sizes == (64, 1024)
