@@ -28,6 +28,7 @@ file: its source is registered with ``linecache``, where Warp reads kernel sourc
 from __future__ import annotations
 
 import linecache
+import platform
 from dataclasses import dataclass
 from typing import Any
 
@@ -74,6 +75,8 @@ class KernelSpec:
         vectorize: let LLVM vectorise the CPU loop across elements (the bare ``wp.tid()``); False
             adds the launch's ``start`` (0 there) to the index, which keeps the loop scalar: for
             ops whose vectorised loop is the slower one (``quatbatch._op.Op.vectorize``).
+        wide: on x86-64, let the CPU loop use 512-bit vectors where the CPU has them
+            (``cpu_flags``); LLVM stops at 256 bits by default (``quatbatch._op.Op.wide``).
     """
 
     name: str
@@ -85,6 +88,7 @@ class KernelSpec:
     scalar: Any
     backward: bool = False
     vectorize: bool = True
+    wide: bool = False
 
     @property
     def strided(self) -> bool:
@@ -124,6 +128,24 @@ def kernel_source(spec: KernelSpec) -> str:
     return f"def {spec.kernel_name}({', '.join(args)}):\n" + "".join(f"    {line}\n" for line in body)
 
 
+#: appended to the CPU compiler flags of a ``wide`` kernel: on CPUs with AVX-512, LLVM's cost
+#: model otherwise keeps to 256-bit vectors; with 512 the arithmetic-bound ops (the conversions
+#: through atan2, sin and cos, slerp, the rotations) ran 1.1x to 1.9x faster into out= at 4e6
+#: float32 on this project's two-core Xeon VM, and two ops that only move bytes (conjugate,
+#: to_matrix) 8-10% slower: those two opt out (``quatbatch._op.Op.wide``)
+WIDE_FLAG = "-mprefer-vector-width=512"
+
+
+def cpu_flags(wide: bool) -> str | None:
+    """The ``cpu_compiler_flags`` module option of a kernel: None (Warp's global setting, whatever
+    the user chose) unless ``wide``, then that setting with ``WIDE_FLAG`` appended (on x86-64
+    only: elsewhere the preference means nothing)."""
+    if not wide or platform.machine().lower() not in ("x86_64", "amd64"):
+        return None
+    base = wp.config.cpu_compiler_flags
+    return f"{'-march=native' if base is None else base} {WIDE_FLAG}".strip()
+
+
 @kernel_factory
 def elementwise_kernel(spec: KernelSpec) -> wp.Kernel:
     """The compiled kernel of ``spec``, overloaded for its scalar type only (built once)."""
@@ -137,7 +159,10 @@ def elementwise_kernel(spec: KernelSpec) -> wp.Kernel:
     namespace.update({f"load_{i}": kind.load for i, kind in enumerate(spec.inputs)})
     namespace.update({f"store_{j}": kind.store for j, kind in enumerate(spec.outputs)})
     exec(compile(source, filename, "exec"), namespace)
-    kernel = wp.kernel(namespace[spec.kernel_name], enable_backward=spec.backward, module="unique")
+    options = {"cpu_compiler_flags": flags} if (flags := cpu_flags(spec.wide)) is not None else None
+    kernel = wp.kernel(
+        namespace[spec.kernel_name], enable_backward=spec.backward, module="unique", module_options=options
+    )
     n_arrays = len(spec.inputs) + len(spec.outputs)
     wp.overload(kernel, [wp.array(dtype=spec.scalar)] * n_arrays + [int, wp.vec4i] + [wp.vec4i] * len(spec.inputs))
     return kernel

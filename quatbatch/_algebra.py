@@ -18,7 +18,10 @@ MULTIPLY = declare(
 )
 
 
-CONJUGATE = declare(Op("conjugate", (("q", QUAT),), (QUAT,), quaternion.conjugate, quaternion.conjugate_vjp))
+# wide=False: a sign flip only moves bytes; with 512-bit vectors it measured 10% slower
+CONJUGATE = declare(
+    Op("conjugate", (("q", QUAT),), (QUAT,), quaternion.conjugate, quaternion.conjugate_vjp, wide=False)
+)
 
 
 NORM_SQUARED = declare(

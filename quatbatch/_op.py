@@ -44,6 +44,8 @@ class Op:
         half: accepts float16/bfloat16 storage (computed in float32).
         vectorize: whether LLVM may vectorise the CPU loop across elements; False where the
             vectorised loop measured slower (``apply_matrix``: gathers for its 9-scalar stride).
+        wide: whether the CPU loop may use 512-bit vectors (``KernelSpec.wide``); False where
+            they measured slower: the ops that only move bytes.
         function: the public function that calls it, for messages (default: ``name``).
     """
 
@@ -55,6 +57,7 @@ class Op:
     half: bool = False
     function: str = ""
     vectorize: bool = True
+    wide: bool = True
 
     @property
     def public_name(self) -> str:
@@ -79,13 +82,22 @@ class Op:
             stores or (True,) * len(self.outputs),
             scalar,
             vectorize=self.vectorize,
+            wide=self.wide,
         )
 
     def adjoint_spec(self, scalar) -> KernelSpec:
         """The forward kernel with Warp's adjoint, over contiguous inputs (for ``vjp=None``)."""
         modes = (CONTIGUOUS,) * len(self.inputs)
         return KernelSpec(
-            self.name, self.forward, self.input_kinds, self.outputs, modes, (True,) * len(self.outputs), scalar, True
+            self.name,
+            self.forward,
+            self.input_kinds,
+            self.outputs,
+            modes,
+            (True,) * len(self.outputs),
+            scalar,
+            True,
+            wide=self.wide,
         )
 
     @cached_property
@@ -103,6 +115,7 @@ class Op:
             half=self.half,
             function=self.public_name,
             vectorize=self.vectorize,
+            wide=self.wide,
         )
 
     def __repr__(self) -> str:

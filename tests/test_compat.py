@@ -109,3 +109,46 @@ def test_importing_and_calling_quatbatch_leaves_warps_settings_alone():
     )
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert result.stdout.split()[-2:] == ["True", "True"], result.stdout + result.stderr
+
+
+def test_wide_kernels_append_one_flag_to_the_users_cpu_flags(monkeypatch):
+    # 512-bit vectors are asked for per kernel module, on top of whatever the user set globally
+    # (never by changing wp.config), on x86-64 only; the byte-moving ops opt out
+    import warp as wp
+
+    from quatbatch._algebra import CONJUGATE
+    from quatbatch._rotation import ROTATE
+    from quatbatch.kernels import engine
+
+    monkeypatch.setattr(engine.platform, "machine", lambda: "x86_64")
+    monkeypatch.setattr(wp.config, "cpu_compiler_flags", "-march=native -mllvm=-some-option=1")
+    assert engine.cpu_flags(True) == f"-march=native -mllvm=-some-option=1 {engine.WIDE_FLAG}"
+    assert engine.cpu_flags(False) is None  # Warp's global setting, resolved by Warp itself
+    monkeypatch.setattr(wp.config, "cpu_compiler_flags", None)
+    assert engine.cpu_flags(True) == f"-march=native {engine.WIDE_FLAG}"
+    monkeypatch.setattr(wp.config, "cpu_compiler_flags", "")  # a generic target stays generic
+    assert engine.cpu_flags(True) == engine.WIDE_FLAG
+    monkeypatch.setattr(engine.platform, "machine", lambda: "aarch64")
+    assert engine.cpu_flags(True) is None
+    assert ROTATE["rodrigues", False, False].wide and not CONJUGATE.wide
+    assert ROTATE["rodrigues", False, False].backward_op.wide and not CONJUGATE.backward_op.wide
+
+
+def test_a_wide_kernels_module_carries_the_flag():
+    import platform
+
+    import warp as wp
+
+    from quatbatch._algebra import CONJUGATE
+    from quatbatch._rotation import ROTATE
+    from quatbatch.kernels.engine import CONTIGUOUS, WIDE_FLAG, elementwise_kernel
+
+    wide = elementwise_kernel(ROTATE["rodrigues", False, False].spec((CONTIGUOUS, CONTIGUOUS), wp.float32))
+    narrow = elementwise_kernel(CONJUGATE.spec((CONTIGUOUS,), wp.float32))
+    flags = wide.module.options["cpu_compiler_flags"]
+    if platform.machine().lower() in ("x86_64", "amd64"):
+        base = "-march=native" if wp.config.cpu_compiler_flags is None else wp.config.cpu_compiler_flags
+        assert flags.split() == [*base.split(), WIDE_FLAG]
+    else:
+        assert flags is None
+    assert narrow.module.options["cpu_compiler_flags"] is None
