@@ -164,6 +164,8 @@ _WP = types.SimpleNamespace(
     transpose=lambda m: Mat(zip(*m)),
     outer=lambda a, b: Mat([[x * y for y in b] for x in a]),
     static=lambda x: x,
+    float32=Scalar,  # a constant written wp.float32(c) (a func overloaded per scalar type; the counter
+    float64=Scalar,  # runs the first overload Warp registered, the float64 one of kernels/elementary.py)
 )
 _WARP_FUNCTION = type(quaternion.hamilton_product)  # warp's Function class, without its private path
 _rebound_globals: dict[int, dict] = {}
