@@ -32,19 +32,28 @@ from .quaternion import normalize_vjp
 
 
 @wp.func
-def sinc_of(sin_x: Any, x: Any):
-    """f(x) = sin(x)/x given sin_x = sin(x): the quotient, or below |x| = 0.1 its Taylor series
-    1 - x^2/6 + x^4/120 - x^6/5040 + x^8/362880 (the next term is below 3e-18). Both are
-    computed and one selected (no branch, so the loop vectorises; the quotient is NaN at 0). The
-    coefficients are multiplied, not divided by: without fast-math a division by a constant stays
-    a division, several times a multiplication's cost."""
+def sinc_parts(sin_x: Any, x: Any):
+    """(n, d) with f(x) = sin(x)/x = n/d, given sin_x = sin(x): (sin x, x), or below |x| = 0.1
+    (its Taylor series 1 - x^2/6 + x^4/120 - x^6/5040 + x^8/362880, 1) (the next term is below
+    3e-18). Both are computed and one selected (no branch, so the loop vectorises; the quotient
+    is NaN at 0); the division is left to the caller, which may fold it into another. The
+    coefficients are multiplied, not divided by: without fast-math a division by a constant
+    stays a division, several times a multiplication's cost."""
     x2 = x * x
     series = type(x)(1.0) + x2 * (
         type(x)(-0.16666666666666666)
         + x2
         * (type(x)(0.008333333333333333) + x2 * (type(x)(-1.984126984126984e-4) + x2 * type(x)(2.7557319223985893e-6)))
     )
-    return wp.where(wp.abs(x) < type(x)(0.1), series, sin_x / x)
+    small = wp.abs(x) < type(x)(0.1)
+    return wp.where(small, series, sin_x), wp.where(small, type(x)(1.0), x)
+
+
+@wp.func
+def sinc_of(sin_x: Any, x: Any):
+    """f(x) = sin(x)/x given sin_x = sin(x), without 0/0 (``sinc_parts``)."""
+    n, d = sinc_parts(sin_x, x)
+    return n / d
 
 
 @wp.func
@@ -103,8 +112,10 @@ def slerp_weights(theta: Any, sin_theta: Any, d: Any, s: Any):
     docstring); the last three for the gradient."""
     st = s * theta
     sin_st, cos_st = sin_cos(st)
-    f = sinc_of(sin_theta, theta)
-    c1 = s * sinc_of(sin_st, st) / f
+    a, b = sinc_parts(sin_st, st)  # f(s theta) = a / b
+    n, e = sinc_parts(sin_theta, theta)  # f(theta) = n / e, n and b never 0 (theta <= pi/2)
+    f = n / e  # for the gradient (the forward pass does not use it: the compiler drops it)
+    c1 = s * (a * e) / (b * n)  # one division where the two quotients took three (arithmetic-bound)
     return cos_st - d * c1, c1, f, sin_st, cos_st
 
 

@@ -272,8 +272,8 @@ def from_matrix(front, matrix, *, assume_valid=False, out=None):
         matrix: ``(..., 3, 3)`` float {array} acting on column vectors.
         assume_valid: promise that every matrix is a rotation (orthonormal, determinant 1, to
             rounding), as SciPy's ``assume_valid``: Shepperd's method alone, about twice as
-            fast on the CPU (the stride-9 loads cost as much as the iteration).
-            Nothing is checked; any other matrix gives a meaningless (finite) quaternion.
+            fast on the CPU (where the stride-9 loads cost about as much as the iteration).
+            Nothing is checked: any other finite matrix gives a finite, meaningless quaternion.
         out: a contiguous ``(..., 4)`` {array} to write into.
 
     Returns:
