@@ -92,7 +92,7 @@ def floor_callable(t: dict, n: int, dtype: torch.dtype, device) -> Callable[[], 
     """One ``dst.copy_(src)`` per pass, each moving half the pass's scalars one way (so source plus
     destination span the case's working set); buffers allocated and touched here, untimed. The
     source holds ones: a copy's speed does not depend on the values, and ``torch.rand`` of every
-    floor's buffers, rebuilt each pass, was a fifth of the default run."""
+    floor's buffers, rebuilt each pass, was nearly a quarter of the default run."""
     pairs = [
         (torch.ones(m, dtype=dtype, device=device), torch.zeros(m, dtype=dtype, device=device))
         for m in (max(1, round(n * (r + w) / 2)) for r, w in t["passes"])
