@@ -126,25 +126,20 @@ def polar_rotation(m: Any):
 @wp.func
 def quaternion_of_rotation(r: Any):
     """The unit quaternion (w >= 0) of a rotation matrix r, by Shepperd's method: the column of
-    N(r) + I = 4 q q^T (``horn_matrix``) with the largest diagonal t_k = 4 q_k^2 >= 1, which is
-    4 q_k q, normalised (robust at every angle). Written on scalars with selects rather than
-    branches and 4x4 temporaries, so a CPU loop vectorises (Warp's vector ``wp.where`` is a
-    branch: ``select4``). The column's entries are at most 4 for a rotation: the plain root
-    cannot overflow. No check: r must be a rotation."""
+    N(r) + I = 4 q q^T (N is ``horn_matrix``) with the largest diagonal t_k = 4 q_k^2 >= 1, which
+    is 4 q_k q, normalised (robust at every angle). The column is picked with scalar selects
+    rather than branches, so a CPU loop vectorises (Warp's vector ``wp.where`` is a branch:
+    ``select4``). The column's entries are at most 4 for a rotation: the plain root cannot
+    overflow. No check: r must be a rotation."""
+    a = horn_matrix(r)
     one = type(r[0, 0])(1.0)
-    t0 = one + r[0, 0] + r[1, 1] + r[2, 2]
-    t1 = one + r[0, 0] - r[1, 1] - r[2, 2]
-    t2 = one - r[0, 0] + r[1, 1] - r[2, 2]
-    t3 = one - r[0, 0] - r[1, 1] + r[2, 2]
-    xw, yw, zw = r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]
-    xy, xz, yz = r[0, 1] + r[1, 0], r[0, 2] + r[2, 0], r[1, 2] + r[2, 1]
-    q = wp.vector(t0, xw, yw, zw)
-    best = t0
-    q = select4(t1 > best, wp.vector(xw, t1, xy, xz), q)
-    best = wp.max(best, t1)
-    q = select4(t2 > best, wp.vector(yw, xy, t2, yz), q)
-    best = wp.max(best, t2)
-    q = select4(t3 > best, wp.vector(zw, xz, yz, t3), q)
+    q = wp.vector(a[0, 0] + one, a[1, 0], a[2, 0], a[3, 0])
+    best = q[0]
+    q = select4(a[1, 1] + one > best, wp.vector(a[0, 1], a[1, 1] + one, a[2, 1], a[3, 1]), q)
+    best = wp.max(best, a[1, 1] + one)
+    q = select4(a[2, 2] + one > best, wp.vector(a[0, 2], a[1, 2], a[2, 2] + one, a[3, 2]), q)
+    best = wp.max(best, a[2, 2] + one)
+    q = select4(a[3, 3] + one > best, wp.vector(a[0, 3], a[1, 3], a[2, 3], a[3, 3] + one), q)
     sign = wp.where(q[0] < type(one)(0.0), -one, one)
     return q * (sign / wp.sqrt(wp.dot(q, q)))
 
