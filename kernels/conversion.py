@@ -11,7 +11,7 @@ from typing import Any
 
 import warp as wp
 
-from .elementary import arctan2, sin_cos
+from .elementary import arctan2, arctan2_first_quadrant, sin_cos
 from .quaternion import (
     length,
     nan_unless,
@@ -56,7 +56,7 @@ def to_axis_angle(q: Any):
     u = vector_part(q)
     s = length(u)  # scaled: ||u|| of 1e-160 would underflow as sqrt(u.u), and the axis with it
     nonzero = norm(q) > zero
-    angle = type(w)(2.0) * arctan2(s, wp.where(nonzero, wp.abs(w), one))
+    angle = type(w)(2.0) * arctan2_first_quadrant(s, wp.where(nonzero, wp.abs(w), one))
     sign = wp.where(w < zero, -one, one)
     axis = select3(s > zero, u * (sign / wp.where(s > zero, s, one)), wp.vector(one, zero, zero))
     nan = nan_unless(nonzero, w)
@@ -234,7 +234,7 @@ def to_euler_zxz(q: Any):
     # an undetermined half-angle's atan2 gets (0, 1), so it is 0, and every argument stays finite
     a = arctan2(wp.where(has_wz, z, zero), wp.where(has_wz, w, one))
     b = arctan2(wp.where(has_xy, y, zero), wp.where(has_xy, x, one))
-    theta = type(w)(2.0) * arctan2(length(xy), wp.where(has_wz, length(wz), one))
+    theta = type(w)(2.0) * arctan2_first_quadrant(length(xy), wp.where(has_wz, length(wz), one))
     nan = nan_unless(has_wz or has_xy, w)
     return wp.vector(wrap_angle(a - b), theta, wrap_angle(a + b)) * nan
 
@@ -296,7 +296,8 @@ def to_rotvec(q: Any):
         )
     else:
         s = wp.sqrt(s2)
-        k = type(w)(2.0) * arctan2(s, w) / s  # NaN for q = 0 (atan2 of the origin is 0/0)
+        # w >= 0 (canonical); NaN for q = 0 (atan2 of the origin is 0/0)
+        k = type(w)(2.0) * arctan2_first_quadrant(s, w) / s
     return k * u
 
 

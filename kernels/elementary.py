@@ -24,7 +24,7 @@ def arctan_ratio(y: wp.float64, x: wp.float64):
     """atan(y/x) for 0 <= y <= x, x > 0: Cephes' rational approximation r + r^3 P(r^2)/Q(r^2) of
     atan(r), r = y/x, on [0, 0.66], and atan(r) = pi/4 + atan((y - x)/(y + x)) above (``atan.c``)."""
     high = y > wp.float64(0.66) * x
-    r = wp.where(high, (y - x) / (y + x), y / x)
+    r = wp.where(high, y - x, y) / wp.where(high, y + x, x)  # one division: LLVM keeps both of two quotients
     z = r * r
     p = (
         (((wp.float64(-8.750608600031904122785e-1) * z + wp.float64(-1.615753718733365076637e1)) * z
@@ -46,24 +46,33 @@ def arctan_ratio(y: wp.float32, x: wp.float32):  # noqa: F811 (the float32 overl
     """The same in float32: Cephes' ``atanf.c``, one polynomial in r^2 on [0, tan(pi/8)] and
     pi/4 + atan((y - x)/(y + x)) above; one division."""
     high = y > wp.float32(0.414213562373095) * x
-    r = wp.where(high, (y - x) / (y + x), y / x)
+    r = wp.where(high, y - x, y) / wp.where(high, y + x, x)  # one division: LLVM keeps both of two quotients
     z = r * r
-    t = (
-        ((wp.float32(8.05374449538e-2) * z + wp.float32(-1.38776856032e-1)) * z + wp.float32(1.99777106478e-1)) * z
-        + wp.float32(-3.33329491539e-1)
-    ) * z * r + r  # fmt: skip
+    # Estrin's split of the polynomial, two short chains instead of one of four: the
+    # vectorised conversion loops wait on latency (to_euler ran 5% faster)
+    zz = z * z
+    p = (wp.float32(1.99777106478e-1) * z + wp.float32(-3.33329491539e-1)) + zz * (
+        wp.float32(8.05374449538e-2) * z + wp.float32(-1.38776856032e-1)
+    )
+    t = p * (z * r) + r
     return wp.where(high, wp.float32(0.78539816339744830962) + t, t)
+
+
+@wp.func
+def arctan2_first_quadrant(y: Any, x: Any):
+    """atan2(y, x) in [0, pi/2] for y, x >= 0, not both 0: arctan_ratio(min(x, y), max(x, y)),
+    reflected about pi/4 where y > x. The angles of lengths (a rotation's half angle from ||u||
+    and |w|, the Euler middle angle) need no more; ``arctan2`` adds the signs' octants."""
+    t = arctan_ratio(wp.min(x, y), wp.max(x, y))
+    return wp.where(y > x, type(x)(1.57079632679489661923) - t, t)
 
 
 @wp.func
 def arctan2(y: Any, x: Any):
     """atan2(y, x) in [-pi, pi] for (y, x) != (0, 0) (the caller excludes the origin: there the
-    quotient is 0/0): arctan_ratio(min(|x|, |y|), max(|x|, |y|)), then the octant. Unlike the C
-    library's, atan2(-0, x < 0) is +pi (y's sign bit is not read): the same angle."""
-    ax = wp.abs(x)
-    ay = wp.abs(y)
-    t = arctan_ratio(wp.min(ax, ay), wp.max(ax, ay))
-    t = wp.where(ay > ax, type(x)(1.57079632679489661923) - t, t)
+    quotient is 0/0): ``arctan2_first_quadrant(|y|, |x|)``, then the signs' quadrant. Unlike the
+    C library's, atan2(-0, x < 0) is +pi (y's sign bit is not read): the same angle."""
+    t = arctan2_first_quadrant(wp.abs(y), wp.abs(x))
     t = wp.where(x < type(x)(0.0), type(x)(3.14159265358979323846) - t, t)
     return wp.where(y < type(x)(0.0), -t, t)
 

@@ -31,7 +31,7 @@ from typing import Any
 import warp as wp
 
 from .conversion import wrap_angle
-from .elementary import arctan2, sin_cos
+from .elementary import arctan2, arctan2_first_quadrant, sin_cos
 from .quaternion import nan_unless, norm_squared
 
 #: the index of each axis letter
@@ -188,7 +188,7 @@ def euler_parts(a: Any, b: Any, c: Any, d: Any):
     r_cd = zero
     if c * c + d * d > zero:
         r_cd = wp.sqrt(c * c + d * d)
-    middle = type(a)(2.0) * arctan2(r_cd, r_ab)
+    middle = type(a)(2.0) * arctan2_first_quadrant(r_cd, r_ab)
     half_sum = zero
     if r_ab > zero:
         half_sum = arctan2(b, a)

@@ -27,6 +27,18 @@ def _probe(v: Any):
 #: an op of the test's own (not declared: it is no part of the library), run by the engine
 PROBE = Op("test_elementary_probe", (("v", VEC3),), (QUAT,), _probe)
 
+
+@wp.func
+def _probe_first_quadrant(v: Any):
+    ay = wp.abs(v[0])
+    ax = wp.abs(v[1])
+    f = elementary.arctan2_first_quadrant
+    return wp.vector(f(ay, ax), f(ax, ay), v[2])
+
+
+#: the first-quadrant atan2 both ways round (the angles of lengths in to_rotvec, to_euler, ...)
+PROBE_FIRST_QUADRANT = Op("test_elementary_probe_first_quadrant", (("v", VEC3),), (VEC3,), _probe_first_quadrant)
+
 #: the largest error allowed, in units of the dtype's rounding unit (measured: 1.3 at most)
 ULPS = 2
 
@@ -53,6 +65,10 @@ def test_against_numpy(rng, dtype, span, trig_ulps):
     np.testing.assert_allclose(got[:, 2], np.cos(xd[:, 2]), rtol=0, atol=trig_ulps * eps)
     ratio = np.minimum(np.abs(xd[:, 0]), np.abs(xd[:, 1])) / np.maximum(np.abs(xd[:, 0]), np.abs(xd[:, 1]))
     np.testing.assert_allclose(got[:, 3], np.arctan(ratio), rtol=ULPS * eps, atol=0)
+    first = _torch.run(PROBE_FIRST_QUADRANT, (x,)).double().numpy()
+    ay, ax = np.abs(xd[:, 0]), np.abs(xd[:, 1])
+    np.testing.assert_allclose(first[:, 0], np.arctan2(ay, ax), rtol=ULPS * eps, atol=ULPS * eps)
+    np.testing.assert_allclose(first[:, 1], np.arctan2(ax, ay), rtol=ULPS * eps, atol=ULPS * eps)
 
 
 def test_exact_points():
