@@ -24,9 +24,9 @@ from .config import Config, sizes_for
 
 SCHEMA_VERSION = 2
 _WARM_UP_UNDER_S = 0.1  # calls slower than this skip the per-pass warm-up (their cache state cannot matter)
-# calls slower than this (SciPy's and roma's at 1e6, seconds each) are timed once: a slow peer's ratio to a
-# kernel ten times faster needs no median, and three samples of them were half of the default run
-_ONE_SAMPLE_OVER_S = 0.25
+# calls slower than this (SciPy's and roma's peers at 4e6) are timed once: their ratio to a kernel ten times
+# faster needs no median. At 0.25 s the library's forward + backward at 4e6 (0.15-0.3 s) got one sample too
+_ONE_SAMPLE_OVER_S = 1.0
 MMAP_THRESHOLD_BYTES = 32 << 20  # glibc's largest dynamic mmap threshold
 
 
