@@ -970,6 +970,18 @@ CAUGHT = [
 ]
 
 
+@pytest.fixture
+def default_dispositions():
+    """The caught signals at their default action for the test, as a shell starts a command: a
+    test run under ``nohup`` inherits SIGHUP ignored, which the CLI rightly leaves alone (the
+    ignored case is ``test_an_ignored_signal_stays_ignored``)."""
+    previous = {s: signal.signal(s, signal.SIG_DFL) for _, s in CAUGHT if s != signal.SIGINT}
+    yield
+    for s, handler in previous.items():
+        signal.signal(s, handler)
+
+
+@pytest.mark.usefixtures("default_dispositions")
 @pytest.mark.parametrize(("name", "signum"), CAUGHT, ids=[n for n, _ in CAUGHT])
 def test_every_catchable_ending_signal_removes_the_temporary(tmp_path, rng, capfd, monkeypatch, name, signum):
     """One policy for every signal that would end the process and can be caught (the README
@@ -989,6 +1001,7 @@ def test_every_catchable_ending_signal_removes_the_temporary(tmp_path, rng, capf
     assert signal.getsignal(signum) is signal.SIG_DFL  # given back
 
 
+@pytest.mark.usefixtures("default_dispositions")
 def test_the_signal_policy_is_derived_from_the_platforms_signals():
     """Every catchable signal left at a default action that ends the process, and none other."""
     policy = set(cli._ending_signals())
