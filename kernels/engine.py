@@ -17,7 +17,7 @@ plain loop over the thread index with constant strides, which LLVM's loop vector
 SIMD code across threads; a runtime offset (``start + wp.tid()``) stopped the vectoriser (0 packed
 instructions, 2x slower), so without a strided operand the index is ``wp.tid()`` and CPU threads
 get slices of the arrays; only kernels with a strided operand, which unravel their index with
-divisions anyway, take ``start`` (and the few ops kept scalar on purpose, ``KernelSpec.vectorize``).
+divisions anyway, take ``start``.
 One element per thread is also what a GPU wants.
 
 Warp kernels take a fixed argument list, so the kernel of each (func, kinds, modes) is rendered
@@ -72,9 +72,6 @@ class KernelSpec:
             gradients asked for; the others cost nothing).
         scalar: the Warp scalar type of every array (float16/bfloat16 compute in float32).
         backward: also build Warp's adjoint (for ops differentiated by it; see ``quatbatch._ops``).
-        vectorize: let LLVM vectorise the CPU loop across elements (the bare ``wp.tid()``); False
-            adds the launch's ``start`` (0 there) to the index, which keeps the loop scalar: for
-            ops whose vectorised loop is the slower one (``quatbatch._op.Op.vectorize``).
         wide: on x86-64, let the CPU loop use 512-bit vectors where the CPU has them
             (``cpu_flags``); LLVM stops at 256 bits by default (``quatbatch._op.Op.wide``).
     """
@@ -87,7 +84,6 @@ class KernelSpec:
     stores: tuple[bool, ...]
     scalar: Any
     backward: bool = False
-    vectorize: bool = True
     wide: bool = False
 
     @property
@@ -99,8 +95,7 @@ class KernelSpec:
     def kernel_name(self) -> str:
         letters = "".join(_MODE_LETTER[m] for m in self.modes)
         stores = "".join("w" if s else "x" for s in self.stores)
-        suffix = ("__adj" if self.backward else "") + ("" if self.vectorize or self.strided else "__scalar")
-        return f"{self.name}__{letters}__{stores}__{self.scalar.__name__}{suffix}"
+        return f"{self.name}__{letters}__{stores}__{self.scalar.__name__}" + "__adj" * self.backward
 
 
 def kernel_source(spec: KernelSpec) -> str:
@@ -116,7 +111,7 @@ def kernel_source(spec: KernelSpec) -> str:
     if spec.strided:
         body = ["p = wp.tid() + start", "i = unravel(p, shape)"]
     else:
-        body = ["p = wp.tid()" if spec.vectorize else "p = wp.tid() + start"]
+        body = ["p = wp.tid()"]
     for i, (kind, mode) in enumerate(zip(spec.inputs, spec.modes)):
         offset = {CONTIGUOUS: f"p * {kind.size}", SINGLE: "0", STRIDED: f"wp.dot(i, s{i})"}[mode]
         body.append(f"a{i} = load_{i}(x{i}, {offset})")
@@ -131,19 +126,30 @@ def kernel_source(spec: KernelSpec) -> str:
 #: appended to the CPU compiler flags of a ``wide`` kernel: on CPUs with AVX-512, LLVM's cost
 #: model otherwise keeps to 256-bit vectors; with 512 the arithmetic-bound ops (the conversions
 #: through atan2, sin and cos, slerp, the rotations) ran 1.1x to 1.9x faster into out= at 4e6
-#: float32 on this project's two-core Xeon VM, and two ops that only move bytes (conjugate,
-#: to_matrix) 8-10% slower: those two opt out (``quatbatch._op.Op.wide``)
+#: float32 on this project's two-core Xeon VM, and conjugate, which only moves bytes, 10%
+#: slower: it opts out (``quatbatch._op.Op.wide``)
 WIDE_FLAG = "-mprefer-vector-width=512"
+
+#: appended to every kernel's CPU compiler flags: LLVM's loop vectoriser turns the strided loads
+#: and stores of one element into shuffles only for groups of up to 8 scalars by default, so a
+#: 3x3 matrix (9) went through gathers and scatters (16 admits every operand kind; the 4x4 ops
+#: measured the same either way). Into out= at 4e6 float32, alternating runs on the two-core
+#: Xeon VM: apply_matrix 11.2 -> 8.2 ns, to_matrix 10.2 -> 7.3, from_matrix 41 -> 31,
+#: from_matrix(assume_valid=True) 20 -> 8.8 (apply_matrix's loop was kept scalar before, and
+#: to_matrix at 256-bit vectors: both now vectorise like every op)
+INTERLEAVE_FLAG = "-mllvm -max-interleave-group-factor=16"
 
 
 def cpu_flags(wide: bool) -> str | None:
-    """The ``cpu_compiler_flags`` module option of a kernel: None (Warp's global setting, whatever
-    the user chose) unless ``wide``, then that setting with ``WIDE_FLAG`` appended (on x86-64
-    only: elsewhere the preference means nothing)."""
-    if not wide or platform.machine().lower() not in ("x86_64", "amd64"):
+    """The ``cpu_compiler_flags`` module option of a kernel on x86-64: Warp's global setting
+    (whatever the user chose; ``-march=native`` when None, Warp's default) with
+    ``INTERLEAVE_FLAG`` and, if ``wide``, ``WIDE_FLAG`` appended. None (the global setting
+    alone) elsewhere: the flags were measured on x86-64 only."""
+    if platform.machine().lower() not in ("x86_64", "amd64"):
         return None
     base = wp.config.cpu_compiler_flags
-    return f"{'-march=native' if base is None else base} {WIDE_FLAG}".strip()
+    flags = ["-march=native" if base is None else base, INTERLEAVE_FLAG, WIDE_FLAG if wide else ""]
+    return " ".join(f for f in flags if f)
 
 
 @kernel_factory

@@ -13,10 +13,7 @@ from quatbatch.kernels.types import MAT33, QUAT, SCALAR, VEC3, VEC6
 from ._op import Op, declare
 from ._public import flag, public
 
-# wide=False (both): with 512-bit vectors its stride-9 stores measured 8% slower (6.5 -> 7.0 ns)
-TO_MATRIX = declare(
-    Op("to_matrix", (("q", QUAT),), (MAT33,), rotation.quat_to_matrix, rotation.quat_to_matrix_vjp, wide=False)
-)
+TO_MATRIX = declare(Op("to_matrix", (("q", QUAT),), (MAT33,), rotation.quat_to_matrix, rotation.quat_to_matrix_vjp))
 
 
 TO_MATRIX_UNIT = declare(
@@ -27,7 +24,6 @@ TO_MATRIX_UNIT = declare(
         rotation.quat_to_matrix_unit,
         rotation.quat_to_matrix_unit_vjp,
         function="to_matrix",
-        wide=False,
     )
 )
 

@@ -42,10 +42,8 @@ class Op:
         vjp: ``@wp.func (*input values, *result gradients) -> input gradient(s)``, or None for
             Warp's adjoint of ``forward``.
         half: accepts float16/bfloat16 storage (computed in float32).
-        vectorize: whether LLVM may vectorise the CPU loop across elements; False where the
-            vectorised loop measured slower (``apply_matrix``: gathers for its 9-scalar stride).
         wide: whether the CPU loop may use 512-bit vectors (``KernelSpec.wide``); False where
-            they measured slower: the ops that only move bytes.
+            they measured slower (``conjugate``, which only moves bytes).
         function: the public function that calls it, for messages (default: ``name``).
     """
 
@@ -56,7 +54,6 @@ class Op:
     vjp: Any = None
     half: bool = False
     function: str = ""
-    vectorize: bool = True
     wide: bool = True
 
     @property
@@ -81,7 +78,6 @@ class Op:
             modes,
             stores or (True,) * len(self.outputs),
             scalar,
-            vectorize=self.vectorize,
             wide=self.wide,
         )
 
@@ -114,7 +110,6 @@ class Op:
             self.vjp,
             half=self.half,
             function=self.public_name,
-            vectorize=self.vectorize,
             wide=self.wide,
         )
 

@@ -46,10 +46,6 @@ APPLY_MATRIX = declare(
         rotation.matrix_vector,
         rotation.matrix_vector_vjp,
         half=True,
-        # LLVM vectorises this loop with gathers for the 9-scalar stride of R (it has no shuffle
-        # pattern for it), and the gathered loop is the slower one: on the 2-core Xeon VM the scalar
-        # loop is 2.5x faster (4e6 float32, one thread: 11 against 27 ns a point)
-        vectorize=False,
     )
 )
 

@@ -111,44 +111,47 @@ def test_importing_and_calling_quatbatch_leaves_warps_settings_alone():
     assert result.stdout.split()[-2:] == ["True", "True"], result.stdout + result.stderr
 
 
-def test_wide_kernels_append_one_flag_to_the_users_cpu_flags(monkeypatch):
-    # 512-bit vectors are asked for per kernel module, on top of whatever the user set globally
-    # (never by changing wp.config), on x86-64 only; the byte-moving ops opt out
+def test_kernels_append_their_flags_to_the_users_cpu_flags(monkeypatch):
+    # the interleave-group flag (every kernel) and 512-bit vectors (wide kernels) are asked for per
+    # kernel module, on top of whatever the user set globally (never by changing wp.config), on
+    # x86-64 only; the byte-moving conjugate opts out of the wide vectors
     import warp as wp
 
     from quatbatch._algebra import CONJUGATE
+    from quatbatch._conversion import TO_MATRIX
     from quatbatch._rotation import ROTATE
     from quatbatch.kernels import engine
 
+    both, interleave = f"{engine.INTERLEAVE_FLAG} {engine.WIDE_FLAG}", engine.INTERLEAVE_FLAG
     monkeypatch.setattr(engine.platform, "machine", lambda: "x86_64")
     monkeypatch.setattr(wp.config, "cpu_compiler_flags", "-march=native -mllvm=-some-option=1")
-    assert engine.cpu_flags(True) == f"-march=native -mllvm=-some-option=1 {engine.WIDE_FLAG}"
-    assert engine.cpu_flags(False) is None  # Warp's global setting, resolved by Warp itself
-    monkeypatch.setattr(wp.config, "cpu_compiler_flags", None)
-    assert engine.cpu_flags(True) == f"-march=native {engine.WIDE_FLAG}"
+    assert engine.cpu_flags(True) == f"-march=native -mllvm=-some-option=1 {both}"
+    assert engine.cpu_flags(False) == f"-march=native -mllvm=-some-option=1 {interleave}"
+    monkeypatch.setattr(wp.config, "cpu_compiler_flags", None)  # Warp's default
+    assert engine.cpu_flags(True) == f"-march=native {both}"
     monkeypatch.setattr(wp.config, "cpu_compiler_flags", "")  # a generic target stays generic
-    assert engine.cpu_flags(True) == engine.WIDE_FLAG
+    assert engine.cpu_flags(True) == both and engine.cpu_flags(False) == interleave
     monkeypatch.setattr(engine.platform, "machine", lambda: "aarch64")
-    assert engine.cpu_flags(True) is None
-    assert ROTATE["rodrigues", False, False].wide and not CONJUGATE.wide
+    assert engine.cpu_flags(True) is None and engine.cpu_flags(False) is None
+    assert ROTATE["rodrigues", False, False].wide and TO_MATRIX.wide and not CONJUGATE.wide
     assert ROTATE["rodrigues", False, False].backward_op.wide and not CONJUGATE.backward_op.wide
 
 
-def test_a_wide_kernels_module_carries_the_flag():
+def test_a_kernels_module_carries_the_flags():
     import platform
 
     import warp as wp
 
     from quatbatch._algebra import CONJUGATE
     from quatbatch._rotation import ROTATE
-    from quatbatch.kernels.engine import CONTIGUOUS, WIDE_FLAG, elementwise_kernel
+    from quatbatch.kernels.engine import CONTIGUOUS, INTERLEAVE_FLAG, WIDE_FLAG, elementwise_kernel
 
     wide = elementwise_kernel(ROTATE["rodrigues", False, False].spec((CONTIGUOUS, CONTIGUOUS), wp.float32))
     narrow = elementwise_kernel(CONJUGATE.spec((CONTIGUOUS,), wp.float32))
-    flags = wide.module.options["cpu_compiler_flags"]
+    flags, narrow_flags = wide.module.options["cpu_compiler_flags"], narrow.module.options["cpu_compiler_flags"]
     if platform.machine().lower() in ("x86_64", "amd64"):
         base = "-march=native" if wp.config.cpu_compiler_flags is None else wp.config.cpu_compiler_flags
-        assert flags.split() == [*base.split(), WIDE_FLAG]
+        assert flags.split() == [*base.split(), *INTERLEAVE_FLAG.split(), WIDE_FLAG]
+        assert narrow_flags.split() == [*base.split(), *INTERLEAVE_FLAG.split()]
     else:
-        assert flags is None
-    assert narrow.module.options["cpu_compiler_flags"] is None
+        assert flags is None and narrow_flags is None

@@ -56,28 +56,26 @@ def test_concurrent_calls_agree_with_serial_ones():
         torch.testing.assert_close(a, b, rtol=0, atol=0)
 
 
-def test_kernels_kept_scalar_take_the_zero_start_and_agree_across_threads():
-    # apply_matrix's CPU loop is kept scalar (LLVM vectorises it with gathers, which were slower): its kernel
-    # adds the launch's start, which every chunk of a contiguous launch passes as 0 over its slice
+def test_matrix_kernels_take_the_bare_index_and_agree_across_threads():
+    # the 3x3 matrix ops vectorise through LLVM's interleaved groups of 9 scalars
+    # (engine.INTERLEAVE_FLAG) with the bare thread index, each CPU thread over its own slice: any
+    # thread count gives the same bits, and the chunk edges (300,001 is odd) lose nothing
     import warp as wp
 
-    from quatbatch._rotation import APPLY_MATRIX, ROTATE
+    from quatbatch._rotation import APPLY_MATRIX
     from quatbatch.kernels.engine import CONTIGUOUS, kernel_source
 
-    modes = (CONTIGUOUS, CONTIGUOUS)
-    assert "p = wp.tid() + start\n" in kernel_source(APPLY_MATRIX.spec(modes, wp.float32))
-    assert "p = wp.tid()\n" in kernel_source(ROTATE["rodrigues", False, False].spec(modes, wp.float32))
+    assert "p = wp.tid()\n" in kernel_source(APPLY_MATRIX.spec((CONTIGUOUS, CONTIGUOUS), wp.float32))
     g = torch.Generator().manual_seed(1)
-    m, v = qb.to_matrix(qb.random(300_001, generator=g)), torch.randn(300_001, 3, generator=g)
-    qb.set_num_threads(1)
-    try:
-        one = qb.apply_matrix(m, v)
-    finally:
-        qb.set_num_threads(None)
-    qb.set_num_threads(4)
-    try:
-        four = qb.apply_matrix(m, v)
-    finally:
-        qb.set_num_threads(None)
-    torch.testing.assert_close(four, one, rtol=0, atol=0)
-    torch.testing.assert_close(one, torch.einsum("nij,nj->ni", m.double(), v.double()).float())
+    q, v = qb.random(300_001, generator=g), torch.randn(300_001, 3, generator=g)
+    m = qb.to_matrix(q)
+    results = {}
+    for threads in (1, 4):
+        qb.set_num_threads(threads)
+        try:
+            results[threads] = (qb.to_matrix(q), qb.apply_matrix(m, v), qb.from_matrix(m, assume_valid=True))
+        finally:
+            qb.set_num_threads(None)
+    for four, one in zip(results[4], results[1]):
+        torch.testing.assert_close(four, one, rtol=0, atol=0)
+    torch.testing.assert_close(results[1][1], torch.einsum("nij,nj->ni", m.double(), v.double()).float())
