@@ -267,8 +267,9 @@ def from_matrix(front, matrix, *, assume_valid=False, out=None):
     Args:
         matrix: ``(..., 3, 3)`` float {array} acting on column vectors.
         assume_valid: promise that every matrix is a rotation (orthonormal, determinant 1, to
-            rounding), as SciPy's ``assume_valid``: Shepperd's method alone, about twice as
-            fast on the CPU (where the stride-9 loads cost about as much as the iteration).
+            rounding), as SciPy's ``assume_valid``: Shepperd's method alone, without the
+            polar iteration: 3.6 times as fast on the CPU (4.6 against 16.8 ns a matrix at 4e6
+            float32 into ``out=`` in the committed report).
             Nothing is checked: any other finite matrix gives a finite, meaningless quaternion.
         out: a contiguous ``(..., 4)`` {array} to write into.
 
