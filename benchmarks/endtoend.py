@@ -9,7 +9,6 @@ import json
 import math
 import os
 import platform
-import shlex
 import shutil
 import statistics
 import subprocess
@@ -117,65 +116,27 @@ def measure(points: int, workdir: Path, repeats: int = 3) -> dict:
                 pass
     w, x, y, z = (f"{v:.17g}" for v in Q)
     script, pcl = shutil.which("quatbatch", path=os.path.dirname(sys.executable)), shutil.which(PCL)
-    qb_cmd = [script] if script else [sys.executable, "-m", "quatbatch"]
-    cmds = {"quatbatch": qb_cmd + ["rotate", str(ply), str(out_ply), f"--quat={w},{x},{y},{z}", "--quiet"]}
+    cmds = {"quatbatch": [script] if script else [sys.executable, "-m", "quatbatch"]}
+    cmds["quatbatch"] += ["rotate", str(ply), str(out_ply), f"--quat={w},{x},{y},{z}", "--quiet"]
     cmds["pcl"] = [pcl, str(pcd), str(out_pcd), "-quat", f"{x},{y},{z},{w}"] if pcl else None
     cmds["bare_import"] = [sys.executable, "-c", "import quatbatch.numpy"]
-    runs = {name: [] for name, cmd in cmds.items() if cmd}
     for name in ("quatbatch", "pcl"):  # not measured: Warp compiles its kernels into its cache on a new machine,
         if cmds[name]:  # and both programs' libraries come into the page cache
             _run(cmds[name])
+    runs = {name: [] for name, cmd in cmds.items() if cmd}
     for _ in range(repeats):
-        for name, cmd in runs.items():
+        for name, done in runs.items():
             if name != "bare_import":
                 _fresh(out_ply, out_pcd)
-            cmd.append(_run(cmds[name], workdir if name != "bare_import" else None))
+            done.append(_run(cmds[name], workdir if name != "bare_import" else None))
     _fresh(out_ply, out_pcd, ply, pcd)
     result = {name: _summary(r) for name, r in runs.items()}
     reason = None if pcl else f"{PCL} not found on PATH (apt-get install pcl-tools)"
     result["pcl"] = {"found": bool(pcl), "reason": reason} | result.get("pcl", {})
     qb, bare = result["quatbatch"], result["bare_import"]
-    versions = {k: _version(k) for k in ("quatbatch", "warp-lang", "numpy")}
-    return result | {
-        "points": points,
-        "repeats": repeats,
-        "input_bytes": sizes,
-        "speedup": result["pcl"]["wall_s"] / qb["wall_s"] if pcl else None,
-        "rss_over_bare_bytes": qb["peak_rss_bytes"] - bare["peak_rss_bytes"],
-        "targets": TARGETS,
-        "commands": cmds,
-        "versions": versions | {"python": platform.python_version(), "pcl-tools": _pcl_version() if pcl else None},
-        "machine": {"cpus": os.cpu_count(), "load_1min": os.getloadavg()[0]},
-    }
-
-
-def markdown(result: dict) -> str:
-    """The report's section (its prose in ``report_template.md``): the table, the targets and the commands
-    (or why PCL was skipped)."""
-    from .render import TEXT
-
-    qb, pcl, bare, t, mb = result["quatbatch"], result["pcl"], result["bare_import"], result["targets"], 1e6
-    first = f"{qb['first_byte_s']:.2f} s" if qb["first_byte_s"] is not None else "n/a"
-    rows = [("`quatbatch rotate` (binary PLY)", qb, first), ('`python -c "import quatbatch.numpy"`', bare, "")]
-    rows[1:1] = [(f"`{PCL}` (binary PCD)", pcl, "")] if pcl["found"] else []
-    verdict, over, checks = {True: "pass", False: "**fail**"}, result["rss_over_bare_bytes"], []
-    if (s := result["speedup"]) is not None:
-        checks.append(f"speed-up over PCL {s:.2f}x (>= {t['speedup_min']:g}x: {verdict[s >= t['speedup_min']]})")
-    top = t["rss_over_bare_max_bytes"]
-    checks.append(f"RSS over a bare import {over / mb:.0f} MB (<= {top / mb:.0f} MB: {verdict[over <= top]})")
-    if (f := qb["first_byte_s"]) is not None:
-        ok = verdict[f < t["first_byte_max_s"]]
-        checks.append(f"first output byte {f:.2f} s (< {t['first_byte_max_s']:g} s: {ok})")
-    return TEXT["endtoend"].format(
-        points=result["points"],
-        repeats=result["repeats"],
-        m=result["machine"],
-        skipped="" if pcl["found"] else f"PCL skipped: {pcl['reason']}.\n\n",
-        rows="\n".join(
-            f"| {name} | {r['wall_s']:.2f} s | {r['peak_rss_bytes'] / mb:.0f} MB | {f}".rstrip() + " |"
-            for name, r, f in rows
-        ),
-        checks="; ".join(checks),
-        commands="\n".join(f"- {name}: `{shlex.join(cmd)}`" for name, cmd in result["commands"].items() if cmd),
-        versions=", ".join(f"{k} {v}" for k, v in result["versions"].items() if v),
-    )
+    speedup = result["pcl"]["wall_s"] / qb["wall_s"] if pcl else None
+    result |= {"points": points, "repeats": repeats, "input_bytes": sizes, "speedup": speedup}
+    result |= {"rss_over_bare_bytes": qb["peak_rss_bytes"] - bare["peak_rss_bytes"], "targets": TARGETS}
+    versions = {k: _version(k) for k in ("quatbatch", "warp-lang", "numpy")} | {"python": platform.python_version()}
+    result |= {"commands": cmds, "versions": versions | {"pcl-tools": _pcl_version() if pcl else None}}
+    return result | {"machine": {"cpus": os.cpu_count(), "load_1min": os.getloadavg()[0]}}

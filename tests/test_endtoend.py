@@ -8,7 +8,7 @@ import shutil
 
 import pytest
 
-from benchmarks import endtoend
+from benchmarks import endtoend, render
 
 HAS_PCL = shutil.which(endtoend.PCL) is not None
 
@@ -59,7 +59,7 @@ def test_the_pcl_part(result):
 
 
 def test_markdown_renders_the_section(result):
-    text = endtoend.markdown(result)
+    text = render._endtoend(result)
     assert text.splitlines()[0] == "## End to end against PCL"
     assert "| `quatbatch rotate` (binary PLY) |" in text
     assert ("| `pcl_transform_point_cloud` (binary PCD) |" in text) == HAS_PCL
@@ -70,4 +70,4 @@ def test_markdown_renders_the_section(result):
         "pcl": {"found": False, "reason": "pcl_transform_point_cloud not found on PATH"},
         "speedup": None,
     }
-    assert "PCL skipped: pcl_transform_point_cloud not found on PATH." in endtoend.markdown(without)
+    assert "PCL skipped: pcl_transform_point_cloud not found on PATH." in render._endtoend(without)
