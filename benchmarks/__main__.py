@@ -1,12 +1,10 @@
 """``python -m benchmarks``: measure, then write the JSON and the report rendered from it.
 
-Examples::
-
-    python -m benchmarks                      # the default CPU run (a few minutes on two cores)
-    python -m benchmarks --quick              # seconds: tiny sizes, few repeats (what CI runs)
-    python -m benchmarks --sizes 1e4,1e6 --dtype float32 --only 'rotate/*,peer/roma'
-    python -m benchmarks --device cuda        # on a card: CUDA events, N from 1e4 to 1e8
-    python -m benchmarks --render benchmarks/results/cpu-results.json   # re-write report and plots
+python -m benchmarks                      # the default CPU run (a few minutes on two cores)
+python -m benchmarks --quick              # seconds: tiny sizes, few repeats (what CI runs)
+python -m benchmarks --sizes 1e4,1e6 --dtype float32 --only 'rotate/*,peer/roma'
+python -m benchmarks --device cuda        # on a card: CUDA events, N from 1e4 to 1e8
+python -m benchmarks --render benchmarks/results/cpu-results.json   # re-write report and plots
 """
 
 from __future__ import annotations
@@ -26,15 +24,11 @@ def _parser() -> argparse.ArgumentParser:
     add = p.add_argument
     add("--quick", action="store_true", help="tiny sizes and few repeats: a smoke run in seconds")
     add("--sizes", type=str, help="comma-separated N of the sweep, e.g. 1e3,1e4,4e6")
-    add("--dtype", choices=("float32", "float64", "both"), default="both")
-    add("--device", choices=("cpu", "cuda"), default="cpu")
+    add("--dtype", choices=("float32", "float64", "both"), default="both", help="the dtypes measured (default both)")
+    add("--device", choices=("cpu", "cuda"), default="cpu", help="where to measure (default cpu)")
     add("--out", type=Path, help="output folder (default benchmarks/results, or results/quick with --quick)")
-    add(
-        "--repeats",
-        type=int,
-        help="samples per case and size (default: "
-        f"{defaults('cpu').repeats} on the CPU, {defaults('cuda').repeats} on CUDA)",
-    )
+    repeats = f"{defaults('cpu').repeats} on the CPU, {defaults('cuda').repeats} on CUDA"
+    add("--repeats", type=int, help=f"samples per case and size (default: {repeats})")
     add("--only", type=str, help="comma-separated glob patterns of case names, e.g. 'rotate/*,peer/*'")
     add("--list", action="store_true", help="list the cases and exit")
     add("--render", type=Path, metavar="JSON", help="measure nothing: re-write the report and plots of a saved "
@@ -58,21 +52,20 @@ def main(argv: list[str] | None = None) -> int:
         doc, out = json.loads(args.render.read_text()), args.out or args.render.parent
         print(*report.write(doc, out, not args.no_plots), sep="\n")
         return 0
-    changes = {"dtypes": (args.dtype,)} if args.dtype != "both" else {}
-    changes |= {"out": args.out} if args.out else {}
-    changes |= {"repeats": args.repeats} if args.repeats is not None else {}
-    changes |= {"only": tuple(p.strip() for p in args.only.split(",") if p.strip())} if args.only else {}
+    config = defaults(args.device, args.quick)
+    only = tuple(p.strip() for p in args.only.split(",") if p.strip()) if args.only else config.only
     try:
-        changes |= {"sizes": parse_sizes(args.sizes)} if args.sizes else {}
-        if changes.get("repeats", 1) < 1:
+        sizes = parse_sizes(args.sizes) if args.sizes else config.sizes
+        if args.repeats is not None and args.repeats < 1:
             raise ValueError("--repeats must be at least 1")
-        if args.only and not cases.select(args.device, changes["only"]):
+        if args.only and not cases.select(args.device, only):
             raise ValueError(f"--only {args.only!r} matches no case (see --list)")
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    config = dataclasses.replace(defaults(args.device, args.quick), **changes)
-
+    dtypes = (args.dtype,) if args.dtype != "both" else config.dtypes
+    changes = {"sizes": sizes, "dtypes": dtypes, "only": only, "repeats": args.repeats or config.repeats}
+    config = dataclasses.replace(config, out=args.out or config.out, **changes)
     import warp
 
     from .run import run

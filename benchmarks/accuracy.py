@@ -7,8 +7,6 @@ and without renormalising, one chain per Warp thread, measured at each power of 
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import torch
 import warp as wp
@@ -29,8 +27,8 @@ def extended_eps() -> float:
     return float(np.finfo(_EXT).eps)
 
 
-def _ext(t: torch.Tensor) -> np.ndarray:
-    return t.detach().cpu().numpy().astype(_EXT)
+def _ext(t) -> np.ndarray:
+    return np.asarray(t.detach().cpu() if isinstance(t, torch.Tensor) else t).astype(_EXT)
 
 
 def _matrix_of(q: np.ndarray) -> np.ndarray:
@@ -46,32 +44,27 @@ def _matrix_of(q: np.ndarray) -> np.ndarray:
 
 def reference(case: Case, x: Inputs) -> np.ndarray:
     """The extended-precision rotated points ``case`` should return on inputs ``x``."""
-    if case.reference == "per_point":
-        m = _matrix_of(_ext(x.q))
-    elif case.reference == "shared":
-        m = _matrix_of(_ext(x.q_shared))[None]
-    elif case.reference == "axis_angle":  # from the half-angle quaternion of the normalised axis
+    if case.reference == "axis_angle":  # from the half-angle quaternion of the normalised axis
         axis, angle = (_ext(t) for t in x.axis_angle)
         axis = axis / np.sqrt((axis * axis).sum(-1, keepdims=True))
-        m = _matrix_of(np.concatenate([np.cos(angle / 2)[..., None], np.sin(angle / 2)[..., None] * axis], -1))
+        q = np.concatenate([np.cos(angle / 2)[..., None], np.sin(angle / 2)[..., None] * axis], -1)
+    elif case.reference in ("per_point", "shared"):
+        q = _ext(x.q if case.reference == "per_point" else x.q_shared[None])
     else:
         raise ValueError(f"case {case.name!r} has no reference")
-    return np.einsum("nij,nj->ni", m, _ext(x.points))
+    return np.einsum("nij,nj->ni", _matrix_of(q), _ext(x.points))
 
 
 def errors(case: Case, x: Inputs) -> dict:
     """Max and RMS of ``|v' - v'_ref| / |v|`` for one case on inputs ``x``, also in units of the dtype's eps."""
-    out, v = case.build(x)(), _ext(x.points)
-    out = _ext(out) if isinstance(out, torch.Tensor) else np.asarray(out).astype(_EXT)
+    out, v = _ext(case.build(x)()), _ext(x.points)
     rel = np.sqrt(((out - reference(case, x)) ** 2).sum(-1)) / np.sqrt((v * v).sum(-1))
     eps, max_rel, rms_rel = float(torch.finfo(x.dtype).eps), float(rel.max()), float(np.sqrt((rel * rel).mean()))
     row = {"case": case.name, "dtype": str(x.dtype).removeprefix("torch."), "max_rel": max_rel, "rms_rel": rms_rel}
     return row | {"max_eps": max_rel / eps, "rms_eps": rms_rel / eps}
 
 
-def accuracy_table(
-    cases: list[Case], n: int, dtypes: list[torch.dtype], device: torch.device, skipped: list
-) -> list[dict]:
+def accuracy_table(cases: list[Case], n: int, dtypes: list[torch.dtype], device, skipped: list) -> list[dict]:
     """Errors of every case that rotates points, in each dtype, on ``n`` points; a case that raises is
     recorded in ``skipped`` (as the sweep records it), never the end of the run and its timings."""
     rows = []
@@ -89,35 +82,29 @@ def accuracy_table(
 def drift(steps: int, chains: int, dtypes: list[torch.dtype], device: torch.device) -> dict:
     """Rows for quaternion/matrix x renormalised or not x dtype: ``| |q| - 1 |`` or ``||R^T R - I||_F``
     (in float64) at 1, 10, 100, ... ``steps``, median and worst over chains."""
-    marks = [10**k for k in range(int(math.log10(steps)) + 1) if 10**k <= steps]
-    marks += [steps] if marks[-1] != steps else []
+    marks = sorted({10**k for k in range(len(str(steps)))} | {steps})  # 1, 10, 100, ... up to steps, and steps
     wdev = warp_device(device_name(torch.device(device)))  # resolves a bare "cuda" to the current device
     # on a card, launch on torch's stream: the step tensors were just copied there by torch
     stream = wp.stream_from_torch(torch.cuda.current_stream(device)) if device.type == "cuda" else None
-    gaps = torch.as_tensor(np.diff([0, *marks]).astype(np.int32), device=device)  # steps between checkpoints
+    gaps = wp.from_torch(torch.as_tensor(np.diff([0, *marks]).astype(np.int32), device=device))  # steps apart
     axis = torch.randn(chains, 3, dtype=torch.float64, generator=torch.Generator().manual_seed(7))
     rows = []
     for dtype in dtypes:
         scalar = wp.float64 if dtype == torch.float64 else wp.float32
         dq = qb.from_axis_angle(axis, torch.full((chains,), DRIFT_ANGLE, dtype=torch.float64)).to(dtype)
-        kinds = {
-            "quaternion": (dq, wk.quaternion_chain, wk.VEC4),
-            "matrix": (qb.to_matrix(dq), wk.matrix_chain, wk.MAT33),
-        }
+        ins = [s.to(device).contiguous() for s in (dq, qb.to_matrix(dq))]
+        wtypes = [wk.VEC4[scalar], wk.MAT33[scalar]] * 2  # of the steps, then of the products
         for renorm in (False, True):
-            for method, (step, kernel, wtype) in kinds.items():
-                step = step.to(device).contiguous()
-                out = torch.empty(chains, len(marks), *step.shape[1:], dtype=dtype, device=device)
-                args = [wp.from_torch(t, dtype=wtype[scalar], requires_grad=False) for t in (step, out)]
-                args[1:1] = [wp.from_torch(gaps), int(renorm)]
-                wp.launch(kernel, dim=chains, inputs=args, device=wdev, stream=stream)
-                wp.synchronize_device(wdev)  # the CPU reads the products next
-                p = out.cpu().double().numpy()
-                if method == "quaternion":
-                    err, metric = np.abs(np.sqrt((p * p).sum(-1)) - 1.0), "| |q| - 1 |"  # (chains, checkpoints)
-                else:
-                    gram = np.einsum("ckji,ckjl->ckil", p, p) - np.eye(3)
-                    err, metric = np.sqrt((gram * gram).sum((-1, -2))), "||R^T R - I||_F"
+            outs = [torch.empty(chains, len(marks), *s.shape[1:], dtype=dtype, device=device) for s in ins]
+            arrays = [wp.from_torch(t, dtype=w, requires_grad=False) for t, w in zip(ins + outs, wtypes)]
+            wp.launch(wk.drift_chains, dim=chains, inputs=[*arrays, gaps, int(renorm)], device=wdev, stream=stream)
+            wp.synchronize_device(wdev)  # the CPU reads the products next
+            q, r = (o.cpu().double().numpy() for o in outs)
+            gram = np.einsum("ckji,ckjl->ckil", r, r) - np.eye(3)
+            for method, metric, err in (  # err: (chains, checkpoints)
+                ("quaternion", "| |q| - 1 |", np.abs(np.sqrt((q * q).sum(-1)) - 1.0)),
+                ("matrix", "||R^T R - I||_F", np.sqrt((gram * gram).sum((-1, -2)))),
+            ):
                 row = {"method": method, "renormalize": renorm, "dtype": str(dtype).removeprefix("torch.")}
                 rows.append(row | {"metric": metric, "median": np.median(err, 0).tolist(), "max": err.max(0).tolist()})
     return {"steps": steps, "chains": chains, "angle": DRIFT_ANGLE, "checkpoints": marks, "rows": rows}

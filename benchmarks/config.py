@@ -1,13 +1,12 @@
-"""The run's settings, their defaults per device, and the parsing of ``--sizes``."""
+"""The run's settings and their defaults per device (no heavy imports: ``--help`` shows the defaults)."""
 
 from __future__ import annotations
 
 import re
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 RESULTS_DIR = Path(__file__).resolve().parent / "results"
-REPORT_PREFIX = {"cpu": "cpu", "cuda": "gpu"}  # one report name per device, inside the output folder
 
 
 @dataclass(frozen=True)
@@ -33,26 +32,17 @@ class Config:
     drift_chains: int = 16
     quick: bool = False
     only: tuple[str, ...] | None = None
-    out: Path = field(default=RESULTS_DIR)
-
-    @property
-    def report_prefix(self) -> str:
-        return REPORT_PREFIX[self.device]
-
-    @property
-    def is_default(self) -> bool:
-        """Whether this is the device's full default run (what a committed report must come from)."""
-        return self == replace(defaults(self.device, False), out=self.out)
+    out: Path = RESULTS_DIR
 
     def to_dict(self) -> dict:
-        d = asdict(self) | {"out": str(self.out), "only": list(self.only) if self.only else None}
-        return d | {k: list(d[k]) for k in ("sizes", "latency_sizes", "dtypes")}
+        """The JSON's ``config`` (tuples become lists when written), with whether this is the device's full
+        default run, what a committed report must come from."""
+        is_default = self == replace(defaults(self.device), out=self.out)
+        return asdict(self) | {"out": str(self.out), "is_default": is_default}
 
 
 def defaults(device: str = "cpu", quick: bool = False) -> Config:
     """The default configuration of a device; ``quick`` is the seconds-long smoke run."""
-    if device not in REPORT_PREFIX:
-        raise ValueError(f"Expected `device` to be 'cpu' or 'cuda', got {device!r}.")
     base = Config()
     if device == "cuda":
         # N up to 1e8, targets at 3.2e7; many short samples (events are precise); slow peers up to

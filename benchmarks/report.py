@@ -11,8 +11,9 @@ import json
 import math
 from pathlib import Path
 
-from .config import REPORT_PREFIX
+from . import render
 
+REPORT_PREFIX = {"cpu": "cpu", "cuda": "gpu"}  # one report name per device, inside the output folder
 SPECS = {
     "STATS": "median:f min:f p25:f p75:f samples:i inner:i",
     "COUNTS": "mul:i add:i div:i neg:i sqrt:i trig:i cmp:i flops:i",
@@ -57,14 +58,12 @@ def validate(doc, kind: str = "DOC", path: str = "$") -> None:
         value, where, t = doc[key], f"{path}.{key}", t.rstrip("?")
         if value is None and spec[key].endswith("?"):
             continue
-        if t.startswith("["):
-            if not isinstance(value, list):
-                raise ValueError(f"{where}: expected a list, got {type(value).__name__}")
+        if t in SPECS:
+            validate(value, t, where)
+        elif t.startswith("[") and isinstance(value, list):
             for i, item in enumerate(value):
                 validate(item, t[1:-1], f"{where}[{i}]")
-        elif t in SPECS:
-            validate(value, t, where)
-        elif (isinstance(value, bool) and t != "b") or not isinstance(value, _TYPES[t]):
+        elif (isinstance(value, bool) and t != "b") or not isinstance(value, _TYPES.get(t, ())):
             raise ValueError(f"{where}: expected {t}, got {type(value).__name__} ({value!r:.60})")
 
 
@@ -78,18 +77,14 @@ def finite(doc):
 def write(doc: dict, out: Path, make_plots: bool = True) -> list[Path]:
     """Validate ``doc``, write its JSON, then render the report and plots from that JSON text (what
     ``--render`` reads back), and the index."""
-    from . import render
-
     text = json.dumps(finite(doc), indent=1, allow_nan=False) + "\n"
     validate(doc := json.loads(text))
     (out := Path(out)).mkdir(parents=True, exist_ok=True)
     prefix = REPORT_PREFIX[doc["device"]]
-    written = [out / f"{prefix}-results.json"]
-    written[0].write_text(text)
-    written += render.plots(doc, out, prefix) if make_plots else []
-    md = out / f"{prefix}-report.md"
-    md.write_text(render.markdown(doc, [p.name for p in written[1:]]))
-    return written + [md, write_index(out)]
+    (out / f"{prefix}-results.json").write_text(text)
+    plots = render.plots(doc, out, prefix) if make_plots else []
+    (out / f"{prefix}-report.md").write_text(render.markdown(doc, [p.name for p in plots]))
+    return [out / f"{prefix}-results.json", *plots, out / f"{prefix}-report.md", write_index(out)]
 
 
 def write_index(out: Path) -> Path:

@@ -1,8 +1,7 @@
 """The Warp kernels the benchmark needs itself (Warp kernels must live in a real file), float32 and float64
-by explicit overloads: ``warp_quat_rotate`` and ``warp_transform_point`` (the kernels a Warp user writes
-first, on Warp's xyzw unit quaternions and ``wp.transform`` poses),
-the drift experiment's chains (one per thread, the product recorded at each checkpoint), and the library's
-``rotate_rodrigues`` compiled three other ways for the code-generation table."""
+by explicit overloads: the kernels a Warp user writes first (on Warp's xyzw unit quaternions and
+``wp.transform`` poses), the drift experiment's chains, and the library's ``rotate_rodrigues`` compiled
+three other ways for the code-generation table."""
 
 from typing import Any
 
@@ -20,7 +19,7 @@ TRANSFORM = {wp.float32: wp.transformf, wp.float64: wp.transformd}
 #: the Warp type of each input of ``cases.Inputs`` a plain Warp kernel reads
 WARP_TYPES = {"q@xyzw": QUAT, "points": VEC3, "warp_poses": TRANSFORM}
 BLOCK = 8  # points per thread of the blocked variant
-Array = wp.array(dtype=Any)
+Array, Array2d = wp.array(dtype=Any), wp.array2d(dtype=Any)
 
 
 @wp.kernel(enable_backward=False)
@@ -47,33 +46,23 @@ def orthonormalize(m: Any):
 
 
 @wp.kernel(enable_backward=False)
-def quaternion_chain(step: Array, steps_between: wp.array(dtype=int), renormalize: int, out: wp.array2d(dtype=Any)):
-    """out[chain, k] = step^(checkpoint k) by repeated left products (q <- step q)."""
+def drift_chains(q_step: Array, r_step: Array, q_out: Array2d, r_out: Array2d, steps_between: Array, renormalize: int):
+    """One chain per thread, by quaternion and by matrix: out[chain, k] = step^(checkpoint k), by repeated
+    left products (q <- dq q, R <- dR R)."""
     c = wp.tid()
-    dq = step[c]
+    dq, dr = q_step[c], r_step[c]
     one, zero = type(dq[0])(1.0), type(dq[0])(0.0)
-    q = wp.vector(one, zero, zero, zero)  # the identity, in the step's scalar type
-    for k in range(steps_between.shape[0]):
-        for _s in range(steps_between[k]):
-            q = hamilton_product(dq, q)
-            if renormalize != 0:
-                q = normalize(q)
-        out[c, k] = q
-
-
-@wp.kernel(enable_backward=False)
-def matrix_chain(step: Array, steps_between: wp.array(dtype=int), renormalize: int, out: wp.array2d(dtype=Any)):
-    """out[chain, k] = step^(checkpoint k) by repeated left matrix products (R <- step R)."""
-    c = wp.tid()
-    dr = step[c]
-    one, zero = type(dr[0, 0])(1.0), type(dr[0, 0])(0.0)
+    q = wp.vector(one, zero, zero, zero)  # the identities, in the step's scalar type
     r = wp.matrix(one, zero, zero, zero, one, zero, zero, zero, one, shape=(3, 3))
     for k in range(steps_between.shape[0]):
         for _s in range(steps_between[k]):
+            q = hamilton_product(dq, q)
             r = dr @ r
             if renormalize != 0:
+                q = normalize(q)
                 r = orthonormalize(r)
-        out[c, k] = r
+        q_out[c, k] = q
+        r_out[c, k] = r
 
 
 # the code-generation variants, each in its own module so that it has its own object file to inspect
@@ -102,11 +91,11 @@ def rodrigues_blocked(q: Array, v: Array, out: Array):
 
 
 for _s in (wp.float32, wp.float64):
-    _a, _a2 = (lambda t: wp.array(dtype=t)), (lambda t: wp.array2d(dtype=t))
-    wp.overload(warp_quat_rotate, [_a(QUAT[_s]), _a(VEC3[_s]), _a(VEC3[_s])])
-    wp.overload(warp_transform_point, [_a(TRANSFORM[_s]), _a(VEC3[_s]), _a(VEC3[_s])])
-    wp.overload(quaternion_chain, [_a(VEC4[_s]), _a(int), int, _a2(VEC4[_s])])
-    wp.overload(matrix_chain, [_a(MAT33[_s]), _a(int), int, _a2(MAT33[_s])])
-    wp.overload(rodrigues_vec_typed, [_a(VEC4[_s]), _a(VEC3[_s]), _a(VEC3[_s])])
-    wp.overload(rodrigues_start_offset, [_a(_s)] * 3 + [int])
-    wp.overload(rodrigues_blocked, [_a(_s)] * 3)
+    _flat, _v3, _v4 = wp.array(dtype=_s), wp.array(dtype=VEC3[_s]), wp.array(dtype=VEC4[_s])
+    wp.overload(warp_quat_rotate, [wp.array(dtype=QUAT[_s]), _v3, _v3])
+    wp.overload(warp_transform_point, [wp.array(dtype=TRANSFORM[_s]), _v3, _v3])
+    _chains = [wp.array2d(dtype=VEC4[_s]), wp.array2d(dtype=MAT33[_s])]
+    wp.overload(drift_chains, [_v4, wp.array(dtype=MAT33[_s]), *_chains, wp.array(dtype=int), int])
+    wp.overload(rodrigues_vec_typed, [_v4, _v3, _v3])
+    wp.overload(rodrigues_start_offset, [_flat, _flat, _flat, int])
+    wp.overload(rodrigues_blocked, [_flat, _flat, _flat])

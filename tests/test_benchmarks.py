@@ -16,7 +16,7 @@ import pytest
 import torch
 
 import quatbatch as qb
-from benchmarks import accuracy, cases, config, flops, machine, render, report, run, targets, timing
+from benchmarks import accuracy, cases, config, flops, machine, render, report, run, targets
 from quatbatch.kernels import quaternion, rotation
 
 REPO = Path(__file__).resolve().parent.parent
@@ -57,7 +57,7 @@ HAND_COUNTS = {
 @pytest.mark.parametrize("name", sorted(HAND_COUNTS))
 def test_flop_counter_matches_hand_counts(name):
     base, _, variant = name.partition("@")
-    _, _, fn, kinds, point = next(f for f in flops.ROTATION_FORMULAS + flops.COMPOSITION_FORMULAS if f[0] == base)
+    _, _, fn, kinds, point = next(f for f in flops.FORMULAS if f[0] == base)
     if variant == "shared":
         c = flops.count(fn, kinds, depends_on=point)
     else:
@@ -167,31 +167,31 @@ class FakeClock:
 
 def test_calibrate_picks_enough_calls_per_sample():
     clock = FakeClock(1e-5)
-    inner, per_call = timing.calibrate([clock.fn], clock, min_sample_s=1e-3)
+    inner, per_call = run.calibrate([clock.fn], clock, min_sample_s=1e-3)
     assert per_call == pytest.approx(1e-5) and inner == 100
 
 
 def test_samples_cycle_through_input_sets():
     clock, seen = FakeClock(1e-3), []
     fns = [lambda i=i: (seen.append(i), clock.fn()) for i in range(3)]
-    assert timing.take_samples(fns, clock, inner=4, count=2) == [pytest.approx(1e-3)] * 2
+    assert run.take_samples(fns, clock, inner=4, count=2) == [pytest.approx(1e-3)] * 2
     assert seen == [0, 1, 2, 0, 1, 2, 0, 1]
 
 
 def test_sample_plan_respects_budget_and_floor():
-    assert timing.sample_plan(0.001, 1, repeats=9, budget_s=1.0) == 9
-    assert timing.sample_plan(0.5, 1, repeats=9, budget_s=1.0) == 3  # never fewer than 3
-    assert timing.sample_plan(0.1, 1, repeats=9, budget_s=0.5) == 5
+    assert run.sample_plan(0.001, 1, repeats=9, budget_s=1.0) == 9
+    assert run.sample_plan(0.5, 1, repeats=9, budget_s=1.0) == 3  # never fewer than 3
+    assert run.sample_plan(0.1, 1, repeats=9, budget_s=0.5) == 5
 
 
 def test_summarize():
-    s = timing.summarize([3.0, 1.0, 2.0, 4.0, 5.0], inner=7)
+    s = run.summarize([3.0, 1.0, 2.0, 4.0, 5.0], inner=7)
     assert s == {"median": 3.0, "min": 1.0, "p25": 2.0, "p75": 4.0, "samples": 5, "inner": 7}
 
 
 def test_clocks_per_device():
-    assert timing.make_clock(torch.device("cpu")).name == "time.perf_counter"
-    assert timing.make_clock(torch.device("cuda")).name == "torch.cuda.Event"  # built without a card
+    assert run.Clock(torch.device("cpu")).name == "time.perf_counter"
+    assert run.Clock(torch.device("cuda")).name == "torch.cuda.Event"  # built without a card
 
 
 def test_sets_needed():
@@ -221,7 +221,7 @@ def test_codegen_counts_packed_and_scalar_instructions():
         ]
     )
     assert len(machine.PACKED.findall(listing)) == 3 and len(machine.SCALAR.findall(listing)) == 2
-    assert machine.count_instructions(None) is None
+    assert machine.count_instructions(None) == {"packed": None, "scalar": None}  # no object file: no counts
 
 
 # ------------------------------------------------------------------------------------------
@@ -243,10 +243,10 @@ def test_defaults():
     cpu, gpu = config.defaults("cpu"), config.defaults("cuda")
     assert cpu.sizes[0] == 1_000 and cpu.sizes[-1] == 4_000_000  # L1 to DRAM, a few minutes on two cores
     assert cpu.reference_n == 4_000_000 and cpu.reference_n in cpu.sizes
-    assert cpu.is_default and not config.defaults("cpu", quick=True).is_default
+    assert cpu.to_dict()["is_default"] and not config.defaults("cpu", quick=True).to_dict()["is_default"]
     assert gpu.sizes[0] == 10_000 and gpu.sizes[-1] == 100_000_000 and gpu.latency_sizes == (64, 1024)
     assert gpu.reference_n == 32_000_000 and gpu.reference_n in gpu.sizes
-    assert gpu.report_prefix == "gpu" and cpu.report_prefix == "cpu"
+    assert report.REPORT_PREFIX[gpu.device] == "gpu" and report.REPORT_PREFIX[cpu.device] == "cpu"
     assert config.defaults("cpu", quick=True).out != cpu.out  # quick runs never write over the committed report
 
 
