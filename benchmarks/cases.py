@@ -1,13 +1,11 @@
 """The measured cases, their memory traffic and their inputs, as data tables.
 
-A case is one row of ``CASES``: a name (``group/what``; ``--only`` matches it), a label, a group (the
-report's tables and plot panels), a ``build(inputs)`` doing every conversion outside the timed region
-and returning the timed callable, and its traffic: what it must move per point, ``"reads > writes"``
-per pass with each operand's scalars (``"q4 v3 > out3"``: 40 B in float32), which sets its **floor**,
-a plain torch copy of the same bytes over the same working set. Efficiency = floor time / case time.
-The "re-impl." peers are plain-torch re-implementations after the libraries' public code (pytorch3d
-needs a matching compiled build, Isaac Lab needs Isaac Sim; its ``torch.jit.script`` does not fuse on
-the CPU, so it runs plain here).
+A case's ``build(inputs)`` does every conversion outside the timed region and returns the timed call; its
+traffic, what it must move per point (``"reads > writes"`` per pass with each operand's scalars:
+``"q4 v3 > out3"`` is 40 B in float32), sets its **floor**, a plain torch copy of the same bytes over the same
+working set. Efficiency = floor time / case time. The "re-impl." peers are plain-torch re-implementations after
+the libraries' public code (pytorch3d needs a matching compiled build, Isaac Lab needs Isaac Sim; its
+``torch.jit.script`` does not fuse on the CPU, so it runs plain here).
 """
 
 from __future__ import annotations
@@ -16,11 +14,16 @@ import fnmatch
 import re
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from functools import cached_property
+from functools import cached_property, partial
 
 import torch
+import warp as wp
 
 import quatbatch as qb
+from quatbatch._rotation import library_kernel
+from quatbatch._runtime import ensure_init
+
+from . import warp_kernels as wk
 
 METHODS = ("sandwich", "rodrigues", "matrix")
 DEFAULT = qb.DEFAULT_METHOD
@@ -93,10 +96,8 @@ def floor_callable(t: dict, n: int, dtype: torch.dtype, device) -> Callable[[], 
     destination span the case's working set); buffers allocated and touched here, untimed. The
     source holds ones: a copy's speed does not depend on the values, and ``torch.rand`` of every
     floor's buffers, rebuilt each pass, was nearly a quarter of the default run."""
-    pairs = [
-        (torch.ones(m, dtype=dtype, device=device), torch.zeros(m, dtype=dtype, device=device))
-        for m in (max(1, round(n * (r + w) / 2)) for r, w in t["passes"])
-    ]
+    sizes = [max(1, round(n * (r + w) / 2)) for r, w in t["passes"]]
+    pairs = [(torch.ones(m, dtype=dtype, device=device), torch.zeros(m, dtype=dtype, device=device)) for m in sizes]
 
     def copy_all():
         for src, dst in pairs:
@@ -125,7 +126,6 @@ class Inputs:
     q_other = cached_property(lambda s: qb.random(s.n, dtype=s.dtype, generator=s._g).to(s.device))
     matrices_other = cached_property(lambda s: qb.to_matrix(s.q_other))
     q_xyzw = cached_property(lambda s: qb.wxyz_to_xyzw(s.q).contiguous())  # roma's, Warp's, SciPy's order
-    numpy_points = cached_property(lambda s: s.points.cpu().numpy())
     q_other_xyzw = cached_property(lambda s: qb.wxyz_to_xyzw(s.q_other).contiguous())
     axis = cached_property(lambda s: s.axis_angle[0])
     angle = cached_property(lambda s: s.axis_angle[1])
@@ -168,9 +168,6 @@ def sets_needed(device: torch.device, working_set_bytes: int, cache_bytes: int |
     return int(min(max_sets, max(1, -(-2 * cache_bytes // working_set_bytes))))
 
 
-# --- peers --------------------------------------------------------------------------------
-
-
 def _hamilton(a, b):
     aw, ax, ay, az = torch.unbind(a, -1)
     bw, bx, by, bz = torch.unbind(b, -1)
@@ -196,46 +193,14 @@ def isaaclab_quat_apply(quat, vec):
     return (vec + quat[:, 0:1] * t + xyz.cross(t, dim=-1)).view(shape)
 
 
-def _roma(x):
-    import roma
-
-    return lambda q=x.q_xyzw, v=x.points: roma.quat_action(q, v, is_normalized=True)
-
-
-def _warp(kernel: str, *names: str):
-    """A plain Warp kernel of ``warp_kernels`` over the named inputs in Warp's own types (xyzw
-    ``wp.quat``, ``wp.transform``, ``wp.vec3``; wrapped once), one point per thread; each call
-    allocates its ``(N, 3)`` output with torch and launches once, on torch's stream on CUDA."""
-
-    def build(x):
-        import warp as wp
-
-        from . import warp_kernels as wk
-
-        scalar = wp.float64 if x.dtype == torch.float64 else wp.float32
-        wp.init()
-        device = wp.device_from_torch(x.points.device)  # an indexed device ("cuda:0"), as Warp needs
-        stream = wp.stream_from_torch(torch.cuda.current_stream(x.device)) if x.device.type == "cuda" else None
-        ins = [wp.from_torch(x.get(a), dtype=wk.WARP_TYPES[a][scalar], requires_grad=False) for a in names]
-
-        def call():
-            out = torch.empty_like(x.points)
-            oa = wp.from_torch(out, dtype=wk.VEC3[scalar], requires_grad=False)
-            wp.launch(getattr(wk, kernel), dim=x.n, inputs=[*ins, oa], device=device, stream=stream, record_tape=False)
-            return out
-
-        return call
-
-    return build
-
-
 def pytorch3d_quaternion_to_matrix(q):
     """Re-implementation of pytorch3d's ``quaternion_to_matrix`` (two_s = 2 / |q|^2)."""
     r, i, j, k = torch.unbind(q, -1)
     s = 2.0 / (q * q).sum(-1)
     # fmt: off
-    m = (1 - s * (j * j + k * k), s * (i * j - k * r), s * (i * k + j * r), s * (i * j + k * r), 1 - s * (i * i + k * k),
-         s * (j * k - i * r), s * (i * k - j * r), s * (j * k + i * r), 1 - s * (i * i + j * j))
+    m = (1 - s * (j * j + k * k), s * (i * j - k * r), s * (i * k + j * r),
+         s * (i * j + k * r), 1 - s * (i * i + k * k), s * (j * k - i * r),
+         s * (i * k - j * r), s * (j * k + i * r), 1 - s * (i * i + j * j))
     # fmt: on
     return torch.stack(m, -1).reshape(q.shape[:-1] + (3, 3))
 
@@ -255,13 +220,21 @@ def torch_slerp(q0, q1, s):
     return (w0 * q0 + w1 * q1) / torch.sin(theta).clamp_min(1e-12)
 
 
-def torch_mean(sets):
-    """Markley's mean in plain torch: the top eigenvector of sum q q^T by ``torch.linalg.eigh``."""
-    return torch.linalg.eigh((sets[..., :, None] * sets[..., None, :]).sum(-3))[1][..., -1]
+# the SciPy peers that are no single Rotation method (SciPy, optional, imported at the call: negligible beside it)
+def _scipy_multiply(p, q):
+    from scipy.spatial.transform import Rotation
+
+    return (Rotation.from_quat(p, scalar_first=True) * Rotation.from_quat(q, scalar_first=True)).as_quat()
+
+
+def _scipy_rigid_apply(q, t, v):
+    from scipy.spatial.transform import RigidTransform, Rotation
+
+    return RigidTransform.from_components(t, Rotation.from_quat(q, scalar_first=True)).apply(v)
 
 
 def _call(fn, *names, out=False, **kw):
-    """``fn(*inputs)`` on the named inputs (``Inputs.get``); ``out=True``: into outputs allocated once."""
+    """``fn(*inputs, **kw)`` on the named inputs (``Inputs.get``); ``out=True``: into outputs allocated once."""
 
     def build(x):
         args = [x.get(a) for a in names]
@@ -274,121 +247,55 @@ def _call(fn, *names, out=False, **kw):
     return build
 
 
-def _roma_fn(name: str):
-    """roma's ``name``, imported on first use (roma is an optional peer)."""
-    return lambda *a: getattr(__import__("roma"), name)(*a)
+def _roma(name: str, *inputs: str, seq: str | None = None, **kw):
+    """(label, build) of ``roma.name`` on the named inputs (q in roma's xyzw order if none), an Euler ``seq``
+    first; roma, an optional peer, is imported when the case is built."""
+
+    def build(x):
+        import roma
+
+        f = getattr(roma, name)
+        return _call(partial(f, seq) if seq else f, *inputs or ("q@xyzw",), **kw)(x)
+
+    return f"roma.{name}", build
 
 
-def _rot():
-    from scipy.spatial.transform import Rotation
+def _scipy(method: str, *seq: str, arg: str = "q"):
+    """(label, build) of SciPy's ``Rotation.method`` on a numpy copy of ``arg``, SciPy (an optional peer) imported
+    when built: an ``as_*`` method of ``Rotation.from_quat(q)``, else ``Rotation.method(*seq, arg).as_quat()``."""
 
-    return Rotation
+    def build(x):
+        from scipy.spatial.transform import Rotation
 
+        a, f = x.get(arg + "!"), getattr(Rotation, method)
+        if method.startswith("as_"):
+            return lambda: f(Rotation.from_quat(a, scalar_first=True), *seq)
+        return lambda: f(*seq, a).as_quat()
 
-def _scipy_rigid_apply(q, t, v):
-    from scipy.spatial.transform import RigidTransform
-
-    return RigidTransform.from_components(t, _rot().from_quat(q, scalar_first=True)).apply(v)
-
-
-#: frame, pose and interpolation ops: name: (inputs, traffic, keywords, {peer: (label, function, inputs)}); each
-#: gets a fresh-output row, an out= row and its peers' rows, in float32 at 1e6 (the peers only there) and the
-#: reference size, and in the small-batch suite. Inputs by ``Inputs.get`` name ("q!": numpy, "q@xyzw": xyzw order).
-# fmt: off
-_R, _F = "roma.{}", "SciPy Rotation.{}"
-_ROMA = lambda f, *a: (_R.format(f), _roma_fn(f), a or ("q@xyzw",))  # noqa: E731
-_SCIPY = lambda label, f, *a: (_F.format(label), f, a or ("q!",))  # noqa: E731
-_quat = lambda q: _rot().from_quat(q, scalar_first=True)  # noqa: E731
-_euler = lambda seq: (  # noqa: E731
-    (lambda e: _roma_fn("euler_to_unitquat")(seq, e)), (lambda q: _roma_fn("unitquat_to_euler")(seq, q)))
-OPS = {
-    "multiply": (("q_other", "q"), "compose_quaternion", {}, {
-        "roma": _ROMA("quat_product", "q_other@xyzw", "q@xyzw"),
-        "pytorch3d-style": ("pytorch3d-style quaternion_raw_multiply (re-impl.)", _hamilton, ("q_other", "q")),
-        "scipy": _SCIPY("__mul__", lambda p, q: (_quat(p) * _quat(q)).as_quat(), "q_other!", "q!")}),
-    "conjugate": (("q",), "q>q", {}, {"roma": _ROMA("quat_conjugation"), "torch-cat": (
-        "torch.cat((w, -xyz))", lambda q: torch.cat((q[..., :1], -q[..., 1:]), -1), ("q",))}),
-    "inverse": (("q",), "q>q", {}, {"roma": _ROMA("quat_inverse"), "isaaclab-style": (
-        "Isaac-Lab-style quat_inv (re-impl.)",
-        lambda q: torch.cat((q[..., :1], -q[..., 1:]), -1) / (q * q).sum(-1, keepdim=True).clamp_min(1e-9), ("q",))}),
-    "normalize": (("q",), "q>q", {}, {"roma": _ROMA("quat_normalize"), "F.normalize": (
-        "torch.nn.functional.normalize", lambda q: torch.nn.functional.normalize(q, dim=-1), ("q",))}),
-    "to_matrix": (("q",), "q>R", {}, {"roma": _ROMA("unitquat_to_rotmat"), "pytorch3d-style": (
-        "pytorch3d-style quaternion_to_matrix (re-impl.)", pytorch3d_quaternion_to_matrix, ("q",)),
-        "scipy": _SCIPY("as_matrix", lambda q: _quat(q).as_matrix())}),
-    "from_matrix": (("matrices",), "R>q", {}, {"roma": _ROMA("rotmat_to_unitquat", "matrices"),
-        "scipy": _SCIPY("from_matrix", lambda m: _rot().from_matrix(m).as_quat(), "matrices!")}),
-    "to_axis_angle": (("q",), "q>aa", {}, {"roma": _ROMA("unitquat_to_rotvec"),
-        "scipy": _SCIPY("as_rotvec", lambda q: _quat(q).as_rotvec())}),
-    "from_axis_angle": (("axis", "angle"), "aa>q", {}, {"roma": _ROMA("rotvec_to_unitquat", "rotvec"),
-        "scipy": _SCIPY("from_rotvec", lambda r: _rot().from_rotvec(r).as_quat(), "rotvec!")}),
-    "from_euler_zxz": (("phi", "theta", "psi"), "e>q", {}, {
-        "roma": (_R.format("euler_to_unitquat"), _euler("zxz")[0], ("zxz",)),
-        "scipy": _SCIPY("from_euler", lambda e: _rot().from_euler("zxz", e).as_quat(), "zxz!")}),
-    "to_euler_zxz": (("q",), "q>e", {}, {"roma": (_R.format("unitquat_to_euler"), _euler("zxz")[1], ("q@xyzw",)),
-        "scipy": _SCIPY("as_euler", lambda q: _quat(q).as_euler("zxz"))}),
-    "apply_matrix": (("matrices", "points"), "matrix", {}, {}),
-    "transform": (("q", "t", "points"), "pose", {}, {
-        "4x4-pytorch3d-style": ("plain-torch 4x4 product, points padded (pytorch3d style)",
-                                pytorch3d_transform_points, ("poses", "points")),
-        "isaaclab-style": ("Isaac-Lab-style quat_apply + t (re-impl.)",
-                           lambda q, t, v: isaaclab_quat_apply(q, v) + t, ("q", "t", "points")),
-        "warp-transform_point": ("Warp kernel, wp.transform_point per point", _warp("warp_transform_point",
-                                 "warp_poses", "points"), None),
-        "scipy": ("SciPy RigidTransform.apply", _scipy_rigid_apply, ("q!", "t!", "points!"))}),
-    "apply_homogeneous": (("poses", "points"), "homogeneous", {}, {}),
-    "dual_quaternion_transform": (("dual", "points"), "dual", {}, {}),
-    "slerp": (("q", "q_other", "fraction"), "interp", {}, {
-        "torch": ("plain-torch slerp (textbook formula)", torch_slerp, ("q", "q_other", "fraction"))}),
-    "nlerp": (("q", "q_other", "fraction"), "interp", {}, {}),
-    "from_euler": (("xyz",), "e>q", {"seq": "xyz"}, {"roma": (_R.format("euler_to_unitquat"), _euler("xyz")[0], ("xyz",)),
-        "scipy": _SCIPY("from_euler", lambda e: _rot().from_euler("xyz", e).as_quat(), "xyz!")}),
-    "to_euler": (("q",), "q>e", {"seq": "xyz"}, {"roma": (_R.format("unitquat_to_euler"), _euler("xyz")[1], ("q@xyzw",)),
-        "scipy": _SCIPY("as_euler", lambda q: _quat(q).as_euler("xyz"))}),
-    "from_rotvec": (("rotvec",), "e>q", {}, {"roma": _ROMA("rotvec_to_unitquat", "rotvec"),
-        "scipy": _SCIPY("from_rotvec", lambda r: _rot().from_rotvec(r).as_quat(), "rotvec!")}),
-    "to_rotvec": (("q",), "q>e", {}, {"roma": _ROMA("unitquat_to_rotvec"),
-        "scipy": _SCIPY("as_rotvec", lambda q: _quat(q).as_rotvec())}),
-    "mean": (("sets",), "mean", {}, {"torch-eigh": ("plain-torch eigh of sum q q^T", torch_mean, ("sets",))}),
-    "align": (("source_sets", "target_sets"), "align", {}, {
-        "roma": _ROMA("rigid_vectors_registration", "source_sets", "target_sets")}),
-}
-OP_GROUP = {**dict.fromkeys(("transform", "apply_homogeneous", "dual_quaternion_transform"), "poses"),
-            **dict.fromkeys(("slerp", "nlerp", "from_euler", "to_euler", "from_rotvec", "to_rotvec", "mean", "align"),
-                            "interp")}
+    return f"SciPy Rotation.{method}", build
 
 
-def _op_cases():
-    # the frame and interpolation ops in float32 at 1e6 and the reference size; the rigid transforms (and
-    # their peers but SciPy's, seconds per call at 4e6) at every size in every dtype, their own sweep
-    for name, (ins, traffic, kw, peers) in OPS.items():
-        group, fn = OP_GROUP.get(name, "frames"), getattr(qb, name)
-        tier, dtypes = ("all", None) if group == "poses" else ("ops", ("float32",))
-        for out in (False, True):
-            yield Case(f"{group}/{name}" + "+out" * out, f"qb.{name}" + " into out=" * out, group,
-                       _call(fn, *ins, out=out, **kw), traffic, tier, latency=True, dtypes=dtypes)
-        for peer, (label, f, args) in peers.items():
-            numpy_peer = args is not None and args[0].endswith("!")  # SciPy's, on the CPU only
-            yield Case(f"{group}-peer/{name}-{peer}", label, f"{group}-peer", f if args is None else _call(f, *args),
-                       traffic, "upto" if numpy_peer and tier == "all" else tier.replace("ops", "ops-peer"),
-                       CPU if numpy_peer else ("cpu", "cuda"), latency=True, dtypes=dtypes)
-    pose = {"tier": "all", "dtypes": None}
-    yield from (Case(f"poses/transform-{m}+out", f"qb.transform {m} into out=", "poses",
-                     _call(qb.transform, "q", "t", "points", out=True, method=m), "pose", **pose)
-                for m in METHODS if m != DEFAULT)
-    yield Case("poses/transform-shared+out", "qb.transform, one shared pose, into out=", "poses",
-               _call(qb.transform, "q_shared", "t_shared", "points", out=True), "shared", **pose)
-    yield Case("poses-peer/transform-shared-4x4", "plain-torch 4x4 product, one shared pose (pytorch3d style)",
-               "poses-peer", _call(pytorch3d_transform_points, "pose_shared", "points"), "shared", **pose)
-    yield Case("frames/from_matrix-valid+out", "qb.from_matrix(assume_valid=True) into out=", "frames",
-               _call(qb.from_matrix, "matrices", out=True, assume_valid=True), "R>q", "ops", dtypes=("float32",))
-    yield Case("poses/apply_homogeneous-built", "qb.apply_homogeneous(qb.pose_to_matrix(q, t), points)", "poses",
-               lambda x: lambda q=x.q, t=x.t, v=x.points: qb.apply_homogeneous(qb.pose_to_matrix(q, t), v),
-               "homogeneous_built", **pose)
-# fmt: on
+def _warp(kernel: str, *names: str):
+    """A plain Warp kernel of ``warp_kernels`` over the named inputs in Warp's own types (xyzw
+    ``wp.quat``, ``wp.transform``, ``wp.vec3``; wrapped once), one point per thread; each call
+    allocates its ``(N, 3)`` output with torch and launches once, on torch's stream on CUDA."""
 
+    def build(x):
+        scalar = wp.float64 if x.dtype == torch.float64 else wp.float32
+        wp.init()
+        device = wp.device_from_torch(x.points.device)  # an indexed device ("cuda:0"), as Warp needs
+        stream = wp.stream_from_torch(torch.cuda.current_stream(x.device)) if x.device.type == "cuda" else None
+        ins = [wp.from_torch(x.get(a), dtype=wk.WARP_TYPES[a][scalar], requires_grad=False) for a in names]
 
-# --- builders -----------------------------------------------------------------------------
+        def call():
+            out = torch.empty_like(x.points)
+            oa = wp.from_torch(out, dtype=wk.VEC3[scalar], requires_grad=False)
+            wp.launch(getattr(wk, kernel), dim=x.n, inputs=[*ins, oa], device=device, stream=stream, record_tape=False)
+            return out
+
+        return call
+
+    return build
 
 
 def _rotate(method, unit=False, shared=False, out=False, dtype=None):
@@ -418,28 +325,16 @@ def _one_thread(x):
 
 
 def _codegen(variant: str):
-    """One launch of the library's ``rotate_rodrigues`` compiled four ways, on one thread, into an
-    output allocated beforehand: only the generated loop differs."""
+    """One launch on one thread of the library's ``rotate_rodrigues`` compiled as ``variant`` (``CODEGEN``)."""
 
     def build(x):
-        import warp as wp
-
-        from quatbatch._rotation import library_kernel
-        from quatbatch._runtime import ensure_init
-
-        from . import warp_kernels as wk
-
         ensure_init()
         out = torch.empty_like(x.points).fill_(0)
         s = wp.float64 if x.dtype == torch.float64 else wp.float32
         flat = [wp.from_torch(t.reshape(-1), dtype=s, requires_grad=False) for t in (x.q, x.points, out)]
         if variant == "vec-typed":
-            vec = (wp.types.vector(4, s), wp.types.vector(3, s), wp.types.vector(3, s))
-            kernel, dim, args = (
-                wk.rodrigues_vec_typed,
-                x.n,
-                [wp.from_torch(t, dtype=d) for t, d in zip((x.q, x.points, out), vec)],
-            )
+            typed = [wp.from_torch(t, dtype=d[s]) for t, d in zip((x.q, x.points, out), (wk.VEC4, wk.VEC3, wk.VEC3))]
+            kernel, dim, args = wk.rodrigues_vec_typed, x.n, typed
         elif variant == "blocked-8":
             if x.n % wk.BLOCK:
                 raise ValueError(f"the blocked variant needs N divisible by {wk.BLOCK}")
@@ -474,10 +369,11 @@ def _captured(make):
 
 @dataclass(frozen=True)
 class Case:
-    """One measured thing. ``tier="slow"``: only up to ``Config.slow_max_n`` and at the reference
-    size; ``latency``: also in the small-batch suite; ``sweep=False``: only there; ``dtypes``: the
-    block dtypes it runs in (None: all); ``reference``: what its output equals for the accuracy
-    table (``per_point``, ``shared``, ``axis_angle``; None: not rotated points)."""
+    """One measured thing: ``name`` ``group/what`` (``--only`` matches it), ``group`` its table and plot panel
+    in the report. ``tier="slow"``: only up to ``Config.slow_max_n`` and at the reference size; ``latency``: also
+    in the small-batch suite; ``sweep=False``: only there; ``dtypes``: the block dtypes it runs in (None: all);
+    ``reference``: what its output equals for the accuracy table (``per_point``, ``shared``, ``axis_angle``;
+    None: not rotated points)."""
 
     name: str
     label: str
@@ -493,9 +389,88 @@ class Case:
     note: str = ""
 
 
+#: the frame, pose and interpolation ops by group: {name: (inputs, traffic, keywords, {peer: (label, build)})},
+#: inputs by ``Inputs.get`` name; each op gets a case, an out= case and its peers' cases, all also in the
+#: small-batch suite: the frame and interpolation ops in float32 at 1e6 and the reference size, the rigid
+#: transforms (and their peers but SciPy's, seconds per call at 4e6) at every size in every dtype
 # fmt: off
+OPS = {
+    "frames": {
+        "multiply": (("q_other", "q"), "compose_quaternion", {}, {
+            "roma": _roma("quat_product", "q_other@xyzw", "q@xyzw"),
+            "pytorch3d-style": ("pytorch3d-style quaternion_raw_multiply (re-impl.)", _call(_hamilton, "q_other", "q")),
+            "scipy": ("SciPy Rotation.__mul__", _call(_scipy_multiply, "q_other!", "q!"))}),
+        "conjugate": (("q",), "q>q", {}, {"roma": _roma("quat_conjugation"), "torch-cat": (
+            "torch.cat((w, -xyz))", _call(lambda q: torch.cat((q[..., :1], -q[..., 1:]), -1), "q"))}),
+        "inverse": (("q",), "q>q", {}, {"roma": _roma("quat_inverse"), "isaaclab-style": (
+            "Isaac-Lab-style quat_inv (re-impl.)",
+            _call(lambda q: torch.cat((q[..., :1], -q[..., 1:]), -1) / (q * q).sum(-1, keepdim=True).clamp_min(1e-9),
+                  "q"))}),
+        "normalize": (("q",), "q>q", {}, {"roma": _roma("quat_normalize"), "F.normalize": (
+            "torch.nn.functional.normalize", _call(lambda q: torch.nn.functional.normalize(q, dim=-1), "q"))}),
+        "to_matrix": (("q",), "q>R", {}, {"roma": _roma("unitquat_to_rotmat"), "pytorch3d-style": (
+            "pytorch3d-style quaternion_to_matrix (re-impl.)", _call(pytorch3d_quaternion_to_matrix, "q")),
+            "scipy": _scipy("as_matrix")}),
+        "from_matrix": (("matrices",), "R>q", {}, {
+            "roma": _roma("rotmat_to_unitquat", "matrices"), "scipy": _scipy("from_matrix", arg="matrices")}),
+        "to_axis_angle": (("q",), "q>aa", {}, {"roma": _roma("unitquat_to_rotvec"), "scipy": _scipy("as_rotvec")}),
+        "from_axis_angle": (("axis", "angle"), "aa>q", {}, {
+            "roma": _roma("rotvec_to_unitquat", "rotvec"), "scipy": _scipy("from_rotvec", arg="rotvec")}),
+        "from_euler_zxz": (("phi", "theta", "psi"), "e>q", {}, {
+            "roma": _roma("euler_to_unitquat", "zxz", seq="zxz"), "scipy": _scipy("from_euler", "zxz", arg="zxz")}),
+        "to_euler_zxz": (("q",), "q>e", {}, {
+            "roma": _roma("unitquat_to_euler", seq="zxz"), "scipy": _scipy("as_euler", "zxz")}),
+        "apply_matrix": (("matrices", "points"), "matrix", {}, {}),
+    },
+    "poses": {
+        "transform": (("q", "t", "points"), "pose", {}, {
+            "4x4-pytorch3d-style": ("plain-torch 4x4 product, points padded (pytorch3d style)",
+                                    _call(pytorch3d_transform_points, "poses", "points")),
+            "isaaclab-style": ("Isaac-Lab-style quat_apply + t (re-impl.)",
+                               _call(lambda q, t, v: isaaclab_quat_apply(q, v) + t, "q", "t", "points")),
+            "warp-transform_point": ("Warp kernel, wp.transform_point per point",
+                                     _warp("warp_transform_point", "warp_poses", "points")),
+            "scipy": ("SciPy RigidTransform.apply", _call(_scipy_rigid_apply, "q!", "t!", "points!"))}),
+        "apply_homogeneous": (("poses", "points"), "homogeneous", {}, {}),
+        "dual_quaternion_transform": (("dual", "points"), "dual", {}, {}),
+    },
+    "interp": {
+        "slerp": (("q", "q_other", "fraction"), "interp", {}, {
+            "torch": ("plain-torch slerp (textbook formula)", _call(torch_slerp, "q", "q_other", "fraction"))}),
+        "nlerp": (("q", "q_other", "fraction"), "interp", {}, {}),
+        "from_euler": (("xyz",), "e>q", {"seq": "xyz"}, {
+            "roma": _roma("euler_to_unitquat", "xyz", seq="xyz"), "scipy": _scipy("from_euler", "xyz", arg="xyz")}),
+        "to_euler": (("q",), "q>e", {"seq": "xyz"}, {
+            "roma": _roma("unitquat_to_euler", seq="xyz"), "scipy": _scipy("as_euler", "xyz")}),
+        "from_rotvec": (("rotvec",), "e>q", {}, {
+            "roma": _roma("rotvec_to_unitquat", "rotvec"), "scipy": _scipy("from_rotvec", arg="rotvec")}),
+        "to_rotvec": (("q",), "q>e", {}, {"roma": _roma("unitquat_to_rotvec"), "scipy": _scipy("as_rotvec")}),
+        "mean": (("sets",), "mean", {}, {"torch-eigh": (  # Markley's mean: the top eigenvector of sum q q^T
+            "plain-torch eigh of sum q q^T",
+            _call(lambda s: torch.linalg.eigh((s[..., :, None] * s[..., None, :]).sum(-3))[1][..., -1], "sets"))}),
+        "align": (("source_sets", "target_sets"), "align", {}, {
+            "roma": _roma("rigid_vectors_registration", "source_sets", "target_sets")}),
+    },
+}
 CPU, CUDA, PP = ("cpu",), ("cuda",), "per_point"
+
+
+def _op_cases():
+    for group, ops in OPS.items():
+        tier, dtypes = ("all", None) if group == "poses" else ("ops", ("float32",))
+        for name, (ins, traffic, kw, peers) in ops.items():
+            for out in (False, True):
+                yield Case(f"{group}/{name}" + "+out" * out, f"qb.{name}" + " into out=" * out, group,
+                           _call(getattr(qb, name), *ins, out=out, **kw), traffic, tier, latency=True, dtypes=dtypes)
+            for peer, (label, build) in peers.items():  # SciPy's on the CPU only, in the poses up to slow_max_n
+                numpy_peer = peer == "scipy"
+                yield Case(f"{group}-peer/{name}-{peer}", label, f"{group}-peer", build, traffic,
+                           "upto" if numpy_peer and tier == "all" else tier.replace("ops", "ops-peer"),
+                           CPU if numpy_peer else ("cpu", "cuda"), latency=True, dtypes=dtypes)
+
+
 _REIMPL = "a plain-torch re-implementation of {}, not {} itself"
+_POSE = {"tier": "all", "dtypes": None}
 CODEGEN = {
     "library": "quatbatch's kernel: flat arrays, bare thread index (1 thread)",
     "start-offset": "the same with start + wp.tid() (1 thread)",
@@ -505,28 +480,29 @@ CODEGEN = {
 CASES = [
     *(Case(f"rotate/{m}" + "+unit" * u, f"qb.rotate {m}" + ", assume_unit" * u, "form", _rotate(m, u), "forward",
            latency=not u, reference=PP) for m in METHODS for u in (False, True)),
-    Case("apply_matrix", "qb.apply_matrix, R precomputed", "form",
-         lambda x: lambda m=x.matrices, v=x.points: qb.apply_matrix(m, v), "matrix", reference=PP,
-         note="R is built by qb.to_matrix outside the timed region; it moves 9 scalars per point where a quaternion moves 4"),
-    Case("rotate_axis_angle", "qb.rotate_axis_angle", "form",
-         lambda x: lambda a=x.axis_angle, v=x.points: qb.rotate_axis_angle(*a, v), "forward", reference="axis_angle",
+    Case("apply_matrix", "qb.apply_matrix, R precomputed", "form", _call(qb.apply_matrix, "matrices", "points"),
+         "matrix", reference=PP, note="R is built by qb.to_matrix outside the timed region; it moves 9 scalars per "
+         "point where a quaternion moves 4"),
+    Case("rotate_axis_angle", "qb.rotate_axis_angle", "form", _call(qb.rotate_axis_angle, "axis", "angle", "points"),
+         "forward", reference="axis_angle",
          note="axis (3) and angle (1) read in place of the quaternion (4): the forward bytes"),
-    Case("peer/roma", "roma.quat_action", "peer", _roma, "forward", "slow", latency=True, reference=PP),
+    Case("peer/roma", "roma.quat_action", "peer", _roma("quat_action", "q@xyzw", "points", is_normalized=True)[1],
+         "forward", "slow", latency=True, reference=PP),
     Case("peer/pytorch3d-style", "pytorch3d-style quaternion_apply (re-impl.)", "peer",
-         lambda x: lambda q=x.q, v=x.points: pytorch3d_quaternion_apply(q, v), "forward", "slow", latency=True,
-         reference=PP, note=_REIMPL.format("pytorch3d's quaternion_apply", "pytorch3d")),
+         _call(pytorch3d_quaternion_apply, "q", "points"), "forward", "slow", latency=True, reference=PP,
+         note=_REIMPL.format("pytorch3d's quaternion_apply", "pytorch3d")),
     Case("peer/isaaclab-style", "Isaac-Lab-style quat_apply (re-impl.)", "peer",
-         lambda x: lambda q=x.q, v=x.points: isaaclab_quat_apply(q, v), "forward", "slow", latency=True,
-         reference=PP, note=_REIMPL.format("Isaac Lab's quat_apply", "Isaac Lab")),
-    Case("peer/scipy", "SciPy Rotation.apply", "peer", lambda x: lambda r=x.scipy_rotation, v=x.numpy_points: r.apply(v),
+         _call(isaaclab_quat_apply, "q", "points"), "forward", "slow", latency=True, reference=PP,
+         note=_REIMPL.format("Isaac Lab's quat_apply", "Isaac Lab")),
+    Case("peer/scipy", "SciPy Rotation.apply", "peer", _call(lambda r, v: r.apply(v), "scipy_rotation", "points!"),
          "forward", "slow", CPU, latency=True, reference=PP,
          note="numpy arrays in and out; SciPy computes in float64 whatever the input dtype"),
     Case("peer/einsum", "torch.einsum with R precomputed", "peer",
          lambda x: lambda m=x.matrices, v=x.points: torch.einsum("nij,nj->ni", m, v), "matrix", "slow", latency=True,
          reference=PP, note="R built outside the timed region, like apply_matrix"),
     Case("peer/warp-quat_rotate", "Warp kernel, wp.quat_rotate per point", "peer",
-         _warp("warp_quat_rotate", "q@xyzw", "points"), "forward", latency=True,
-         reference=PP, note="a plain Warp kernel: xyzw wp.quat arrays, one serial CPU launch, output allocated by torch per call"),
+         _warp("warp_quat_rotate", "q@xyzw", "points"), "forward", latency=True, reference=PP,
+         note="a plain Warp kernel: xyzw wp.quat arrays, one serial CPU launch, output allocated by torch per call"),
     # into an output allocated once: the kernel's own speed, without a fresh large result's page faults
     *(Case(f"out/{'shared-' * s}{m}", f"qb.rotate {m}, {'q of shape (4,), ' * s}out= allocated once", "out",
            _rotate(m, shared=s, out=True), "shared" if s else "forward", reference="shared" if s else PP)
@@ -537,17 +513,18 @@ CASES = [
          lambda x: lambda v=x.points, m=x.matrix_shared: v @ m.T, "shared", latency=True, reference="shared"),
     # forward + backward with a random output gradient, gradients returned (torch.autograd.grad)
     *(Case(f"grad/{m}", f"qb.rotate {m}, forward + backward", "grad",
-           _grad(lambda q, v, m=m: qb.rotate(q, v, method=m)), "forward_backward", latency=m == DEFAULT) for m in METHODS),
+           _grad(lambda q, v, m=m: qb.rotate(q, v, method=m)), "forward_backward", latency=m == DEFAULT)
+      for m in METHODS),
     Case("grad-peer/isaaclab-style", "Isaac-Lab-style quat_apply, forward + backward", "grad-peer",
          _grad(isaaclab_quat_apply), "forward_backward", "slow", latency=True),
     Case(f"threads/{DEFAULT}@1", f"qb.rotate {DEFAULT}, 1 thread", "threads", _one_thread, "forward", devices=CPU),
-    *(Case(f"codegen/{k}", label, "codegen", _codegen(k), "forward", devices=CPU,
-           note="one launch on one thread, output allocated beforehand: only the generated loop differs" * (k == "library"))
+    *(Case(f"codegen/{k}", label, "codegen", _codegen(k), "forward", devices=CPU, note=(
+        "one launch on one thread, output allocated beforehand: only the generated loop differs" * (k == "library")))
       for k, label in CODEGEN.items()),
-    Case("compose/quaternion", "qb.multiply (quaternion product)", "compose",
-         lambda x: lambda p=x.q_other, q=x.q: qb.multiply(p, q), "compose_quaternion", "slow"),
+    Case("compose/quaternion", "qb.multiply (quaternion product)", "compose", _call(qb.multiply, "q_other", "q"),
+         "compose_quaternion", "slow"),
     Case("compose/matrix", "torch.matmul (3x3 matrix product)", "compose",
-         lambda x: lambda a=x.matrices_other, b=x.matrices: torch.matmul(a, b), "compose_matrix", "slow"),
+         _call(torch.matmul, "matrices_other", "matrices"), "compose_matrix", "slow"),
     *(Case(f"half/{m}", f"qb.rotate {m}, float16 storage", "half", _rotate(m, dtype=torch.float16), "half",
            dtypes=("float32",), note="float16 q and points, computed in float32 in the kernel, float16 result; "
            "floor: the half bytes" * (m == "sandwich")) for m in METHODS),
@@ -560,9 +537,20 @@ CASES = [
     Case(f"graph/grad-{DEFAULT}", f"qb.rotate {DEFAULT}, forward + backward, CUDA graph replay", "graph",
          _captured(_grad(qb.rotate)), "forward_backward", devices=CUDA, latency=True, sweep=False),
     Case("graph/isaaclab-style", "Isaac-Lab-style quat_apply, CUDA graph replay", "graph",
-         _captured(lambda x: lambda q=x.q, v=x.points: isaaclab_quat_apply(q, v)), "forward", devices=CUDA,
-         latency=True, sweep=False),
+         _captured(_call(isaaclab_quat_apply, "q", "points")), "forward", devices=CUDA, latency=True, sweep=False),
     *_op_cases(),
+    *(Case(f"poses/transform-{m}+out", f"qb.transform {m} into out=", "poses",
+           _call(qb.transform, "q", "t", "points", out=True, method=m), "pose", **_POSE)
+      for m in METHODS if m != DEFAULT),
+    Case("poses/transform-shared+out", "qb.transform, one shared pose, into out=", "poses",
+         _call(qb.transform, "q_shared", "t_shared", "points", out=True), "shared", **_POSE),
+    Case("poses-peer/transform-shared-4x4", "plain-torch 4x4 product, one shared pose (pytorch3d style)", "poses-peer",
+         _call(pytorch3d_transform_points, "pose_shared", "points"), "shared", **_POSE),
+    Case("frames/from_matrix-valid+out", "qb.from_matrix(assume_valid=True) into out=", "frames",
+         _call(qb.from_matrix, "matrices", out=True, assume_valid=True), "R>q", "ops", dtypes=("float32",)),
+    Case("poses/apply_homogeneous-built", "qb.apply_homogeneous(qb.pose_to_matrix(q, t), points)", "poses",
+         lambda x: lambda q=x.q, t=x.t, v=x.points: qb.apply_homogeneous(qb.pose_to_matrix(q, t), v),
+         "homogeneous_built", **_POSE),
     Case("reference/new-output", "torch.empty_like(points).fill_(0)", "reference",
          lambda x: lambda v=x.points: torch.empty_like(v).fill_(0), None,
          note="the cost of a fresh (N, 3) output alone: allocation, page faults on first write, the write"),
