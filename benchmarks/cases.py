@@ -220,17 +220,20 @@ def torch_slerp(q0, q1, s):
     return (w0 * q0 + w1 * q1) / torch.sin(theta).clamp_min(1e-12)
 
 
-# the SciPy peers that are no single Rotation method (SciPy, optional, imported at the call: negligible beside it)
-def _scipy_multiply(p, q):
+def _scipy_multiply(x):
+    """SciPy's product of two rotations from numpy quaternions (SciPy, an optional peer, imported when built)."""
     from scipy.spatial.transform import Rotation
 
-    return (Rotation.from_quat(p, scalar_first=True) * Rotation.from_quat(q, scalar_first=True)).as_quat()
+    p, q = x.get("q_other!"), x.get("q!")
+    return lambda: (Rotation.from_quat(p, scalar_first=True) * Rotation.from_quat(q, scalar_first=True)).as_quat()
 
 
-def _scipy_rigid_apply(q, t, v):
+def _scipy_rigid_apply(x):
+    """SciPy's ``RigidTransform.apply`` of numpy (q, t) to numpy points, the transform built in the timed call."""
     from scipy.spatial.transform import RigidTransform, Rotation
 
-    return RigidTransform.from_components(t, Rotation.from_quat(q, scalar_first=True)).apply(v)
+    q, t, v = x.get("q!"), x.get("t!"), x.get("points!")
+    return lambda: RigidTransform.from_components(t, Rotation.from_quat(q, scalar_first=True)).apply(v)
 
 
 def _call(fn, *names, out=False, **kw):
@@ -260,17 +263,18 @@ def _roma(name: str, *inputs: str, seq: str | None = None, **kw):
     return f"roma.{name}", build
 
 
-def _scipy(method: str, *seq: str, arg: str = "q"):
-    """(label, build) of SciPy's ``Rotation.method`` on a numpy copy of ``arg``, SciPy (an optional peer) imported
-    when built: an ``as_*`` method of ``Rotation.from_quat(q)``, else ``Rotation.method(*seq, arg).as_quat()``."""
+def _scipy(method: str, name: str = "q", seq: str | None = None):
+    """(label, build) of SciPy's ``Rotation.method`` on a numpy copy of the input ``name``, an Euler ``seq``
+    first; SciPy, an optional peer, is imported when the case is built. An ``as_*`` method converts from
+    ``Rotation.from_quat(q)``, any other builds a ``Rotation`` and returns ``.as_quat()``."""
 
     def build(x):
         from scipy.spatial.transform import Rotation
 
-        a, f = x.get(arg + "!"), getattr(Rotation, method)
+        a, f, first = x.get(name + "!"), getattr(Rotation, method), (seq,) if seq else ()
         if method.startswith("as_"):
-            return lambda: f(Rotation.from_quat(a, scalar_first=True), *seq)
-        return lambda: f(*seq, a).as_quat()
+            return lambda: f(Rotation.from_quat(a, scalar_first=True), *first)
+        return lambda: f(*first, a).as_quat()
 
     return f"SciPy Rotation.{method}", build
 
@@ -391,15 +395,15 @@ class Case:
 
 #: the frame, pose and interpolation ops by group: {name: (inputs, traffic, keywords, {peer: (label, build)})},
 #: inputs by ``Inputs.get`` name; each op gets a case, an out= case and its peers' cases, all also in the
-#: small-batch suite: the frame and interpolation ops in float32 at 1e6 and the reference size, the rigid
-#: transforms (and their peers but SciPy's, seconds per call at 4e6) at every size in every dtype
+#: small-batch suite: the frame and interpolation ops in float32 at 1e6 and the reference size (their peers at
+#: 1e6 only), the rigid transforms (and their peers but SciPy's, seconds per call at 4e6) at every size and dtype
 # fmt: off
 OPS = {
     "frames": {
         "multiply": (("q_other", "q"), "compose_quaternion", {}, {
             "roma": _roma("quat_product", "q_other@xyzw", "q@xyzw"),
             "pytorch3d-style": ("pytorch3d-style quaternion_raw_multiply (re-impl.)", _call(_hamilton, "q_other", "q")),
-            "scipy": ("SciPy Rotation.__mul__", _call(_scipy_multiply, "q_other!", "q!"))}),
+            "scipy": ("SciPy Rotation.__mul__", _scipy_multiply)}),
         "conjugate": (("q",), "q>q", {}, {"roma": _roma("quat_conjugation"), "torch-cat": (
             "torch.cat((w, -xyz))", _call(lambda q: torch.cat((q[..., :1], -q[..., 1:]), -1), "q"))}),
         "inverse": (("q",), "q>q", {}, {"roma": _roma("quat_inverse"), "isaaclab-style": (
@@ -412,14 +416,14 @@ OPS = {
             "pytorch3d-style quaternion_to_matrix (re-impl.)", _call(pytorch3d_quaternion_to_matrix, "q")),
             "scipy": _scipy("as_matrix")}),
         "from_matrix": (("matrices",), "R>q", {}, {
-            "roma": _roma("rotmat_to_unitquat", "matrices"), "scipy": _scipy("from_matrix", arg="matrices")}),
+            "roma": _roma("rotmat_to_unitquat", "matrices"), "scipy": _scipy("from_matrix", "matrices")}),
         "to_axis_angle": (("q",), "q>aa", {}, {"roma": _roma("unitquat_to_rotvec"), "scipy": _scipy("as_rotvec")}),
         "from_axis_angle": (("axis", "angle"), "aa>q", {}, {
-            "roma": _roma("rotvec_to_unitquat", "rotvec"), "scipy": _scipy("from_rotvec", arg="rotvec")}),
+            "roma": _roma("rotvec_to_unitquat", "rotvec"), "scipy": _scipy("from_rotvec", "rotvec")}),
         "from_euler_zxz": (("phi", "theta", "psi"), "e>q", {}, {
-            "roma": _roma("euler_to_unitquat", "zxz", seq="zxz"), "scipy": _scipy("from_euler", "zxz", arg="zxz")}),
+            "roma": _roma("euler_to_unitquat", "zxz", seq="zxz"), "scipy": _scipy("from_euler", "zxz", seq="zxz")}),
         "to_euler_zxz": (("q",), "q>e", {}, {
-            "roma": _roma("unitquat_to_euler", seq="zxz"), "scipy": _scipy("as_euler", "zxz")}),
+            "roma": _roma("unitquat_to_euler", seq="zxz"), "scipy": _scipy("as_euler", seq="zxz")}),
         "apply_matrix": (("matrices", "points"), "matrix", {}, {}),
     },
     "poses": {
@@ -430,7 +434,7 @@ OPS = {
                                _call(lambda q, t, v: isaaclab_quat_apply(q, v) + t, "q", "t", "points")),
             "warp-transform_point": ("Warp kernel, wp.transform_point per point",
                                      _warp("warp_transform_point", "warp_poses", "points")),
-            "scipy": ("SciPy RigidTransform.apply", _call(_scipy_rigid_apply, "q!", "t!", "points!"))}),
+            "scipy": ("SciPy RigidTransform.apply", _scipy_rigid_apply)}),
         "apply_homogeneous": (("poses", "points"), "homogeneous", {}, {}),
         "dual_quaternion_transform": (("dual", "points"), "dual", {}, {}),
     },
@@ -439,11 +443,11 @@ OPS = {
             "torch": ("plain-torch slerp (textbook formula)", _call(torch_slerp, "q", "q_other", "fraction"))}),
         "nlerp": (("q", "q_other", "fraction"), "interp", {}, {}),
         "from_euler": (("xyz",), "e>q", {"seq": "xyz"}, {
-            "roma": _roma("euler_to_unitquat", "xyz", seq="xyz"), "scipy": _scipy("from_euler", "xyz", arg="xyz")}),
+            "roma": _roma("euler_to_unitquat", "xyz", seq="xyz"), "scipy": _scipy("from_euler", "xyz", seq="xyz")}),
         "to_euler": (("q",), "q>e", {"seq": "xyz"}, {
-            "roma": _roma("unitquat_to_euler", seq="xyz"), "scipy": _scipy("as_euler", "xyz")}),
+            "roma": _roma("unitquat_to_euler", seq="xyz"), "scipy": _scipy("as_euler", seq="xyz")}),
         "from_rotvec": (("rotvec",), "e>q", {}, {
-            "roma": _roma("rotvec_to_unitquat", "rotvec"), "scipy": _scipy("from_rotvec", arg="rotvec")}),
+            "roma": _roma("rotvec_to_unitquat", "rotvec"), "scipy": _scipy("from_rotvec", "rotvec")}),
         "to_rotvec": (("q",), "q>e", {}, {"roma": _roma("unitquat_to_rotvec"), "scipy": _scipy("as_rotvec")}),
         "mean": (("sets",), "mean", {}, {"torch-eigh": (  # Markley's mean: the top eigenvector of sum q q^T
             "plain-torch eigh of sum q q^T",

@@ -1,4 +1,5 @@
-"""The run's settings and their defaults per device (no heavy imports: ``--help`` shows the defaults)."""
+"""The run's settings, their defaults per device and the parsing of ``--sizes`` (no heavy imports: ``--help``
+shows the defaults)."""
 
 from __future__ import annotations
 
@@ -38,11 +39,14 @@ class Config:
         """The JSON's ``config`` (tuples become lists when written), with whether this is the device's full
         default run, what a committed report must come from."""
         is_default = self == replace(defaults(self.device), out=self.out)
-        return asdict(self) | {"out": str(self.out), "is_default": is_default}
+        only = list(self.only) if self.only else None  # no patterns: null, as for a run without --only
+        return asdict(self) | {"out": str(self.out), "only": only, "is_default": is_default}
 
 
 def defaults(device: str = "cpu", quick: bool = False) -> Config:
     """The default configuration of a device; ``quick`` is the seconds-long smoke run."""
+    if device not in ("cpu", "cuda"):
+        raise ValueError(f"Expected `device` to be 'cpu' or 'cuda', got {device!r}.")
     base = Config()
     if device == "cuda":
         # N up to 1e8, targets at 3.2e7; many short samples (events are precise); slow peers up to

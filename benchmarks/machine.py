@@ -135,7 +135,7 @@ def count_instructions(kernel) -> dict:
     try:  # the cache folder is named for the module hash of the block size it was built with
         folders = [kernel.module.get_module_identifier(block_dim=b) for _, b in kernel.module.execs]
         obj = next((o for f in folders for o in sorted((Path(wp.config.kernel_cache_dir) / f).glob("*.o"))), None)
-    except Exception:  # Warp internals differ (or no kernel): report no counts rather than fail the run
+    except (AttributeError, TypeError, OSError):  # Warp internals differ: no counts rather than a failed run
         obj = None
     if obj is None or (tool := shutil.which("objdump")) is None:
         return {"packed": None, "scalar": None}

@@ -9,14 +9,18 @@ import json
 import os
 import subprocess
 import sys
+import types
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
+import warp as wp
 
 import quatbatch as qb
 from benchmarks import accuracy, cases, config, flops, machine, render, report, run, targets
+from quatbatch._rotation import library_kernel
 from quatbatch.kernels import quaternion, rotation
 
 REPO = Path(__file__).resolve().parent.parent
@@ -209,7 +213,7 @@ def test_other_load_from_snapshots():
     assert len(machine.cpu_snapshot()) == 3
 
 
-def test_codegen_counts_packed_and_scalar_instructions():
+def test_codegen_counts_packed_and_scalar_instructions(monkeypatch):
     listing = "\n".join(
         [
             "  40: vmulps %zmm1,%zmm2,%zmm3",
@@ -221,7 +225,14 @@ def test_codegen_counts_packed_and_scalar_instructions():
         ]
     )
     assert len(machine.PACKED.findall(listing)) == 3 and len(machine.SCALAR.findall(listing)) == 2
-    assert machine.count_instructions(None) == {"packed": None, "scalar": None}  # no object file: no counts
+    qb.rotate(qb.random(8), torch.randn(8, 3))  # builds and loads the library's CPU module
+    kernel, none = library_kernel(wp.float32), {"packed": None, "scalar": None}
+    counts = machine.count_instructions(kernel)
+    assert counts["packed"] > 0 and counts["scalar"] >= 0  # the library's loop is vectorised (objdump: binutils)
+    never_built = types.SimpleNamespace(module=types.SimpleNamespace(execs={}), key="k")
+    assert machine.count_instructions(never_built) == none  # no object file: no counts
+    monkeypatch.setattr(machine.shutil, "which", lambda tool: None)
+    assert machine.count_instructions(kernel) == none  # no objdump: no counts
 
 
 # ------------------------------------------------------------------------------------------
@@ -248,6 +259,10 @@ def test_defaults():
     assert gpu.reference_n == 32_000_000 and gpu.reference_n in gpu.sizes
     assert report.REPORT_PREFIX[gpu.device] == "gpu" and report.REPORT_PREFIX[cpu.device] == "cpu"
     assert config.defaults("cpu", quick=True).out != cpu.out  # quick runs never write over the committed report
+    with pytest.raises(ValueError, match=r"`device`.*'gpu'"):
+        config.defaults("gpu")
+    # an --only that names no pattern is written as null, like a run without --only
+    assert replace(cpu, only=()).to_dict()["only"] is None and replace(cpu, only=("a*",)).to_dict()["only"] == ["a*"]
 
 
 def test_slow_tier_sizes():
