@@ -79,7 +79,7 @@ def grid(header, keys, cols, cell, label=lambda k: f"`{k}`") -> str:
     return table(header, [r for r in rows if any(r[1:])])
 
 
-class Report:
+class Doc:
     """The result document with lookups by (case, N, dtype, suite), and one method per generated part."""
 
     def __init__(self, doc: dict):
@@ -389,28 +389,32 @@ def _endtoend(result: dict) -> str:
 
 def markdown(doc: dict, plots: list[str]) -> str:
     """The whole report (``plots``: the PNG file names to link)."""
-    r, cfg, m = Report(doc), doc["config"], doc["machine"]
+    d, cfg, m = Doc(doc), doc["config"], doc["machine"]
     cpus, busy, at_ref = m["usable_cpus"] or 1, m["other_cpu_load"], doc["targets"]["at_reference"]
-    flags = ["`--quick`"] * cfg["quick"] + ["sizes " + ", ".join(n_label(n) for n in r.sizes)]
+    flags = ["`--quick`"] * cfg["quick"] + ["sizes " + ", ".join(n_label(n) for n in d.sizes)]
     flags += ["`--only " + ",".join(cfg["only"]) + "`"] if cfg["only"] else []
-    at = f"N = {n_label(r.n)}, not {n_label(cfg['reference_n'])}"
-    (setup, compose), (accuracy, drift) = r.compose(), r.accuracy()
+    at = (
+        "the reference size but with fewer samples"
+        if at_ref
+        else f"N = {n_label(d.n)}, not {n_label(cfg['reference_n'])}"
+    )
+    (setup, compose), (accuracy, drift) = d.compose(), d.accuracy()
     fields = {
-        "doc": doc, "m": m, "cfg": cfg, "acc": doc["accuracy"], "drift": doc["drift"], **r.machine(), "n": r.n,
+        "doc": doc, "m": m, "cfg": cfg, "acc": doc["accuracy"], "drift": doc["drift"], **d.machine(), "n": d.n,
         "title": f"GPU ({m['cuda']['name']})" if m["cuda"] else "GPU" if doc["device"] == "cuda" else "CPU",
         "kind": "the complete default run" if cfg["is_default"] else f"**a partial run** ({'; '.join(flags)})",
         "commit": (m["git"]["commit"] or "unknown")[:12] + (" (uncommitted changes)" if m["git"]["dirty"] else ""),
         "busy": fill("busy", load=busy, cpus=cpus) + "\n\n" if busy is not None and busy > 0.25 * cpus else "",
-        "partial": "" if cfg["is_default"] else fill("partial", at="the reference size but with fewer samples" if at_ref else at) + "\n\n",
-        "where": f"N = {n_label(r.n)}, float32" + ("" if at_ref else " (indicative: not the reference size)"),
-        "targets": r.targets(), "traffic": r.traffic(), "sample_ms": cfg["min_sample_s"] * 1e3,
-        "sets": " " + TEXT["sets"] if doc["device"] == "cuda" else "", "bandwidth": r.bandwidth(),
-        "all_cases": r.all_cases(), "bars": "".join(f"![{p}]({p})\n\n" for p in plots if "bars" in p),
-        "curves": "".join(f"![{p}]({p})\n\n" for p in plots if "bars" not in p), "sweep": r.sweep(),
-        "ratios": r.ratios(), "codegen": r.codegen(), "dtype0": r.dtypes[0],
-        "latency": r.latency(), "flops": r.flop_table(), "setup": setup, "rv": r.flops["apply_matrix"]["compiled"],
-        "compose": compose, "b_cq": r.bytes("compose_quaternion"), "b_cm": r.bytes("compose_matrix"),
-        "verdict": r.verdict(), "accuracy": accuracy, "drift_table": drift, "notes": r.notes(),
+        "partial": "" if cfg["is_default"] else fill("partial", at=at) + "\n\n",
+        "where": f"N = {n_label(d.n)}, float32" + ("" if at_ref else " (indicative: not the reference size)"),
+        "targets": d.targets(), "traffic": d.traffic(), "sample_ms": cfg["min_sample_s"] * 1e3,
+        "sets": " " + TEXT["sets"] if doc["device"] == "cuda" else "", "bandwidth": d.bandwidth(),
+        "all_cases": d.all_cases(), "bars": "".join(f"![{p}]({p})\n\n" for p in plots if "bars" in p),
+        "curves": "".join(f"![{p}]({p})\n\n" for p in plots if "bars" not in p), "sweep": d.sweep(),
+        "ratios": d.ratios(), "codegen": d.codegen(), "dtype0": d.dtypes[0],
+        "latency": d.latency(), "flops": d.flop_table(), "setup": setup, "rv": d.flops["apply_matrix"]["compiled"],
+        "compose": compose, "b_cq": d.bytes("compose_quaternion"), "b_cm": d.bytes("compose_matrix"),
+        "verdict": d.verdict(), "accuracy": accuracy, "drift_table": drift, "notes": d.notes(),
         "endtoend": _endtoend(doc["endtoend"]) + "\n\n" if doc["endtoend"] else "",
     }  # fmt: skip
     return fill("report", **fields) + "\n"
@@ -440,10 +444,10 @@ def plots(doc: dict, out: Path, prefix: str) -> list[Path]:
     matplotlib.use("Agg")  # files only, no display
     import matplotlib.pyplot as plt
 
-    r, paths, aim = Report(doc), [], target_line(doc)
+    d, paths, aim = Doc(doc), [], target_line(doc)
     colors = [plt.get_cmap("tab10")(i) for i in range(10)] + [plt.get_cmap("Dark2")(i) for i in range(8)]
     where = doc["machine"]["cuda"]["name"] if doc["machine"]["cuda"] else doc["machine"]["cpu_model"]
-    panels = [p for p in PANELS if any(r.case[c]["group"] in p[1] for c in r.names["sweep"])] or PANELS[:1]
+    panels = [p for p in PANELS if any(d.case[c]["group"] in p[1] for c in d.names["sweep"])] or PANELS[:1]
 
     def save(fig, name):
         paths.append(out / f"{prefix}-{name}.png")
@@ -451,15 +455,15 @@ def plots(doc: dict, out: Path, prefix: str) -> list[Path]:
         plt.close(fig)
 
     for key in ("time_per_point", "efficiency"):
-        eff, size = key == "efficiency", (7 * len(r.dtypes) + 2.6, 4.6 * len(panels))
-        fig, axes = plt.subplots(len(panels), len(r.dtypes), figsize=size, squeeze=False, constrained_layout=True)
+        eff, size = key == "efficiency", (7 * len(d.dtypes) + 2.6, 4.6 * len(panels))
+        fig, axes = plt.subplots(len(panels), len(d.dtypes), figsize=size, squeeze=False, constrained_layout=True)
         for row, (title, groups, floor) in enumerate(panels):
-            for col, dt in enumerate(r.dtypes):
+            for col, dt in enumerate(d.dtypes):
                 ax, lowest = axes[row][col], 1.0
-                for i, c in enumerate(c for c in r.names["sweep"] if r.case[c]["group"] in groups):
-                    ys = [(n, x[key if eff else "ns_per_point"]) for n in r.sizes if (x := r.row(c, n, dt))]
+                for i, c in enumerate(c for c in d.names["sweep"] if d.case[c]["group"] in groups):
+                    ys = [(n, r[key if eff else "ns_per_point"]) for n in d.sizes if (r := d.row(c, n, dt))]
                     if pts := [(n, y) for n, y in ys if y is not None]:
-                        lib = r.case[c]["group"] in LIBRARY
+                        lib = d.case[c]["group"] in LIBRARY
                         style = {"linestyle": "-" if lib else "--", "marker": "o" if lib else "s"}
                         style |= {"linewidth": 1.6 if lib else 1.2, "color": colors[i % len(colors)]}
                         ax.plot(*zip(*pts), label=c, markersize=3.5, **style)
@@ -469,35 +473,35 @@ def plots(doc: dict, out: Path, prefix: str) -> list[Path]:
                     if row == 0 and aim:
                         ax.axhline(aim[0], color="gray", linestyle="-.", linewidth=1.0, label=aim[1])
                     ax.set_ylim(max(lowest / 1.5, 1e-4), 1.6)
-                elif fl := [(n, y) for n in r.sizes if (y := r.floor_ns(floor, n, dt))]:
+                elif fl := [(n, y) for n in d.sizes if (y := d.floor_ns(floor, n, dt))]:
                     ax.plot(*zip(*fl), **DOTTED, linewidth=2.0, label="floor (copy of the same bytes)")
                 ylabel = "efficiency (floor / time, log scale)" if eff else "time per point (ns)"
                 ax.set(xscale="log", yscale="log", xlabel="N (points)", ylabel=ylabel, title=f"{title}, {dt}")
                 ax.grid(True, which="both", alpha=0.3)
-                if col == len(r.dtypes) - 1 and ax.get_legend_handles_labels()[0]:  # outside the last panel
+                if col == len(d.dtypes) - 1 and ax.get_legend_handles_labels()[0]:  # outside the last panel
                     ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
         what = key.replace("_", " ")
         fig.suptitle(f"quatbatch {'GPU' if doc['device'] == 'cuda' else 'CPU'} benchmark: {what} against N ({where})")
         save(fig, key)
-    fig, axes = plt.subplots(1, len(r.dtypes), figsize=(8 * len(r.dtypes), 9), squeeze=False, constrained_layout=True)
-    order = list(r.k["groups"])
-    for ax, dt in zip(axes[0], r.dtypes):
-        rows = [x for x in doc["results"] if x["suite"] == "sweep" and x["n"] == r.n and x["dtype"] == dt]
-        rows.sort(key=lambda x: (order.index(x["group"]), x["ns_per_point"]))
+    fig, axes = plt.subplots(1, len(d.dtypes), figsize=(8 * len(d.dtypes), 9), squeeze=False, constrained_layout=True)
+    order = list(d.k["groups"])
+    for ax, dt in zip(axes[0], d.dtypes):
+        rows = [r for r in doc["results"] if r["suite"] == "sweep" and r["n"] == d.n and r["dtype"] == dt]
+        rows.sort(key=lambda r: (order.index(r["group"]), r["ns_per_point"]))
         if not rows:
             ax.set_visible(False)
             continue
         y = list(range(len(rows)))[::-1]
-        ax.barh(y, [x["ns_per_point"] for x in rows], color=[colors[order.index(x["group"]) % 10] for x in rows])
-        ax.set_yticks(y, [x["case"] for x in rows], fontsize=8)
-        for yi, x in zip(y, rows):
-            e = f"  (eff {x['efficiency']:.2f})" if x["efficiency"] is not None else ""
-            ax.text(x["ns_per_point"] * 1.05, yi, f"{x['ns_per_point']:.3g} ns{e}", va="center", fontsize=7)
-        if x := r.floor_ns("forward", r.n, dt):
-            ax.axvline(x, **DOTTED, label="forward floor (copy)")
+        ax.barh(y, [r["ns_per_point"] for r in rows], color=[colors[order.index(r["group"]) % 10] for r in rows])
+        ax.set_yticks(y, [r["case"] for r in rows], fontsize=8)
+        for yi, r in zip(y, rows):
+            e = f"  (eff {r['efficiency']:.2f})" if r["efficiency"] is not None else ""
+            ax.text(r["ns_per_point"] * 1.05, yi, f"{r['ns_per_point']:.3g} ns{e}", va="center", fontsize=7)
+        if floor_ns := d.floor_ns("forward", d.n, dt):
+            ax.axvline(floor_ns, **DOTTED, label="forward floor (copy)")
             ax.legend(fontsize=8, loc="lower right")
-        ax.set(xscale="log", xlabel="time per point (ns, log scale)", title=f"N = {r.n:,}, {dt}")
-        ax.set_xlim(right=max(x["ns_per_point"] for x in rows) * 6)
+        ax.set(xscale="log", xlabel="time per point (ns, log scale)", title=f"N = {d.n:,}, {dt}")
+        ax.set_xlim(right=max(r["ns_per_point"] for r in rows) * 6)
         ax.grid(True, axis="x", which="both", alpha=0.3)
     fig.suptitle("All cases at one size (colour: group; efficiency = floor / time against each case's own bytes)")
     save(fig, "bars")
