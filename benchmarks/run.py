@@ -237,7 +237,8 @@ def _pass(config, clock, device, b, r, bar, skipped) -> None:
                     continue
             if r > 0 and e.per_call < _WARM_UP_UNDER_S:
                 warm_up(fns, clock)
-            share = e.count // e.passes(config) + (r < e.count % e.passes(config))  # this pass's share
+            passes = e.passes(config)
+            share = e.count // passes + (r < e.count % passes)  # this pass's share of the samples
             e.samples += take_samples(fns, clock, e.inner, share, offset=r)
         except Exception as exc:  # an optional peer missing or broken: recorded, never hidden
             e.failed = True
